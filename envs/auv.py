@@ -45,6 +45,15 @@ from sixdof.dynamics.disturbances.current import (
     current_step,
     current_velocity,
 )
+from sixdof.dynamics.marine_effects import (
+    auv_control_effects,
+    current_offset,
+    has_marine_effects,
+    init_history,
+    push_history,
+    seen_measurements,
+    velocity_bias,
+)
 from sixdof.dynamics.params import params_dataclass, require_nonnegative, require_positive, static_field
 from sixdof.dynamics.rotations import euler_to_quat, quat_to_euler, quat_to_rotmat
 from sixdof.dynamics.sensors.base import ChannelParams
@@ -261,6 +270,7 @@ class AUVState(NamedTuple):
     mag: MagnetometerState
     nav: PositionState
     meas: Array  # (13,) held measurements (see N_MEAS)
+    meas_hist: Array  # (L, 13) past held measurements, newest first (L = 1 unless the vehicle has a sensor delay)
     refs: Array  # (2, 2) [[z_ref, psi_ref] before, [z_ref, psi_ref] after the target change] (depth/heading)
     t_change: Array  # s, time of the target change (1e9: none)
     waypoints: Array  # (N_WAYPOINTS + 1, 3): start position, then the waypoints [m, NED] (waypoint mode)
@@ -473,7 +483,7 @@ class AUVTask:
 
     def _observe(self, s: AUVState, params: AUVTaskParams) -> Array:
         xp = namespace(s.meas)
-        m = s.meas
+        m = seen_measurements(s.meas_hist, params.vehicle, params.dt)
         z_m, psi_m = m[0], m[7]
         if params.mode == "waypoint":
             d_n, d_e = s.target[0] - m[8], s.target[1] - m[9]
@@ -559,7 +569,7 @@ class AUVTask:
         sd_b = cp.beta_sigma / xp.sqrt(2.0 * xp.maximum(cp.beta_mu, 1e-12))
         c0 = xp.stack([xp.abs(V_mean + sd_V * n_cur[0]), 0.0 * n_cur[1] + cp.alpha_mean, beta_mean + sd_b * n_cur[2]])
         cur_s = current_init(params.current, c0)
-        v_c = self._current_ned(cur_s.x) if params.current_on else xp.zeros(3)
+        v_c = (self._current_ned(cur_s.x) if params.current_on else xp.zeros(3)) + current_offset(params.vehicle, xp)
         R = quat_to_rotmat(q0)
         nu0 = xp.concatenate([xp.stack([params.cruise_speed + 0.0 * z0, 0.0 * z0, 0.0 * z0]) + R.T @ v_c, xp.zeros(3)])
         x0 = xp.concatenate([start, q0, nu0])
@@ -573,6 +583,7 @@ class AUVTask:
         zero = xp.zeros(())
         s = AUVState(x=x0, act=act, current=cur_s, current_mean=xp.stack([V_mean, beta_mean]), v_c=v_c, imu=imu_s,
                      depth=depth_s, dvl=dvl_init(params.dvl), mag=mag_init(params.mag), nav=nav_s, meas=meas,
+                     meas_hist=init_history(meas, params.vehicle, params.dt),
                      refs=refs, t_change=t_change, waypoints=waypoints, wp_index=xp.asarray(0), target=target,
                      psi_ref=psi_ref, prev_action=xp.zeros(self.action_size), time=zero, energy=zero,
                      time_in_tolerance=zero)
@@ -605,14 +616,18 @@ class AUVTask:
             v_c1, a_c = current_velocity(cur, cp)
         else:
             cur, v_c1, a_c = s.current, xp.zeros(3), xp.zeros(3)
+        v_c1 = v_c1 + current_offset(veh, xp)  # identified constant current (calibrated vehicles)
         v_c0 = v_c1 - a_c * dt
+        effects = has_marine_effects(veh)
 
         def substep(j, carry):
             x, act, energy = carry
             act, u_act = actuator_step(act, cmd, params.actuator, h)
             v_c = v_c0 + a_c * ((j + 0.5) * h)  # current at the substep midpoint
             u_r = x[7] - quat_to_rotmat(x[3:7])[:, 0] @ v_c  # surge through the water [m/s]
-            x = _rk4(x, h, u_act, veh, v_c, a_c, xp)
+            # identified fin dead band and propeller thrust factor (calibrated vehicles)
+            u_eff = auv_control_effects(u_act, veh.dead_zone, veh.thrust_factor) if effects else u_act
+            x = _rk4(x, h, u_eff, veh, v_c, a_c, xp)
             return x, act, energy + self._shaft_power(u_act[2], u_r, veh) * h
 
         x, act, e_step = _fori(n_sub, substep, (s.x, s.act, xp.zeros((), dtype=s.x.dtype)), xp)
@@ -626,6 +641,7 @@ class AUVTask:
         imu_s, imu_m, imu_v = imu_step(s.imu, x[10:13], f_body, params.imu, dt, n_imu, u_imu)
         depth_s, z_m, z_v = depth_step(s.depth, x[2], params.depth, dt, n_depth, u_depth)
         dvl_s, v_m, v_v = dvl_step(s.dvl, x[7:10], params.water_depth - x[2], params.dvl, dt, n_dvl, u_dvl)
+        v_m = v_m + velocity_bias(veh, xp)  # identified DVL bias (calibrated vehicles)
         q_tilt = euler_to_quat(att_m[0], att_m[1], eul[2])
         mag_s, m_m, m_v = mag_step(s.mag, x[3:7], params.mag, dt, n_mag, u_mag, q_tilt=q_tilt)
         m = s.meas
@@ -681,7 +697,8 @@ class AUVTask:
         if mode == "waypoint":
             reward = reward + params.waypoint_bonus * reached + params.success_bonus * success
         new = AUVState(x=x, act=act, current=cur, current_mean=s.current_mean, v_c=v_c1, imu=imu_s, depth=depth_s,
-                       dvl=dvl_s, mag=mag_s, nav=nav_s, meas=meas, refs=s.refs, t_change=s.t_change,
+                       dvl=dvl_s, mag=mag_s, nav=nav_s, meas=meas, meas_hist=push_history(s.meas_hist, meas),
+                       refs=s.refs, t_change=s.t_change,
                        waypoints=s.waypoints, wp_index=wp_index, target=target, psi_ref=psi_ref,
                        prev_action=action * 1.0, time=time, energy=s.energy + e_step,
                        time_in_tolerance=s.time_in_tolerance + dt * in_tol.astype(x.dtype))
@@ -812,6 +829,11 @@ _ARGS = """
         Any :class:`AUVTaskParams` field as a keyword (target_depth_range, depth_limit, acceptance_radius,
             tolerances, reward weights, ...).
         params: a full :class:`AUVTaskParams` (e.g. identified vehicle parameters) overriding the above.
+            Or just the vehicle: ``params=sixdof.identify.load("calibrated.json")`` (a
+            :class:`~sixdof.identify.calibrated.CalibratedAUVParams`): its identified effects act in the env
+            (fin dead band [rad], propeller thrust factor; the constant current ``current_ned`` added to the env's
+            current, also with current=False; DVL bias on the DVL channels; ``sensor_delay`` [s] delays
+            every measurement-derived observation, interpolated between steps; see :mod:`sixdof.dynamics.marine_effects`).
         randomize: domain randomisation {{dotted path: relative half-range r}}; each reset scales the value by
             U(1 - r, 1 + r) (per element for arrays), seeded. Useful paths: "vehicle.mass" (weight W = m g),
             "vehicle.volume" (buoyancy B = rho g V; W = B nominally), "vehicle.M_A" (added mass; the default is

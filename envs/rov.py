@@ -40,6 +40,15 @@ from sixdof.dynamics.disturbances.current import (
     current_step,
     current_velocity,
 )
+from sixdof.dynamics.marine_effects import (
+    current_offset,
+    has_marine_effects,
+    init_history,
+    push_history,
+    rov_thrust_effects,
+    seen_measurements,
+    velocity_bias,
+)
 from sixdof.dynamics.params import params_dataclass, require_nonnegative, require_positive, static_field
 from sixdof.dynamics.rotations import euler_to_quat, quat_to_euler, quat_to_rotmat
 from sixdof.dynamics.sensors.base import ChannelParams
@@ -248,6 +257,7 @@ class ROVState(NamedTuple):
     dvl: DVLState
     mag: MagnetometerState
     meas: Array  # (14,) held measurements [p_fix (3) m, depth m, dvl (3) m/s, gyro (3) rad/s, accel (3) m/s^2, psi rad]
+    meas_hist: Array  # (L, 14) past held measurements, newest first (L = 1 unless the vehicle has a sensor delay)
     station: Array  # (3,) station position [m, NED]
     psi_ref: Array  # station heading [rad]
     prev_action: Array  # (action_size,)
@@ -468,9 +478,9 @@ class ROVTask:
         frac = xp.clip(xp.abs(f) / lim, 0.0, 1.0)
         return params.thruster_power_max * xp.sum(frac * xp.sqrt(frac))
 
-    def _observe(self, s: ROVState) -> Array:
+    def _observe(self, s: ROVState, params: ROVTaskParams) -> Array:
         xp = namespace(s.meas)
-        m = s.meas
+        m = seen_measurements(s.meas_hist, params.vehicle, params.dt)
         e_n, e_e = m[0] - s.station[0], m[1] - s.station[1]
         e_d = m[3] - s.station[2]
         psi = m[13]
@@ -511,7 +521,7 @@ class ROVTask:
         sd_b = cp.beta_sigma / xp.sqrt(2.0 * xp.maximum(cp.beta_mu, 1e-12))
         c0 = xp.stack([xp.abs(V_mean + sd_V * n_cur[0]), 0.0 * n_cur[1] + cp.alpha_mean, beta_mean + sd_b * n_cur[2]])
         cur_s = current_init(params.current, c0)
-        v_c = self._current_ned(cur_s.x) if params.current_on else xp.zeros(3)
+        v_c = (self._current_ned(cur_s.x) if params.current_on else xp.zeros(3)) + current_offset(params.vehicle, xp)
         # first measurements: the sensors' steady values at rest (noise-free), held until the first samples
         R = quat_to_rotmat(q0)
         f0 = -R.T @ xp.asarray([0.0, 0.0, marine.GRAVITY])
@@ -521,9 +531,9 @@ class ROVTask:
         z = xp.zeros(())
         s = ROVState(x=x0, thruster=thr, current=cur_s, current_mean=xp.stack([V_mean, beta_mean]), v_c=v_c,
                      imu=imu_s, usbl=usbl_s, depth=depth_s, dvl=dvl_init(params.dvl), mag=mag_init(params.mag),
-                     meas=meas, station=station, psi_ref=psi_ref, prev_action=xp.zeros(self.action_size),
-                     time=z, energy=z, time_in_tolerance=z)
-        return s, self._observe(s)
+                     meas=meas, meas_hist=init_history(meas, params.vehicle, params.dt), station=station,
+                     psi_ref=psi_ref, prev_action=xp.zeros(self.action_size), time=z, energy=z, time_in_tolerance=z)
+        return s, self._observe(s, params)
 
     @staticmethod
     def _current_ned(c: Array) -> Array:
@@ -560,14 +570,19 @@ class ROVTask:
             v_c1, a_c = current_velocity(cur, cp)
         else:
             cur, v_c1, a_c = s.current, xp.zeros(3), xp.zeros(3)
+        v_c1 = v_c1 + current_offset(veh, xp)  # identified constant current (calibrated vehicles)
         v_c0 = v_c1 - a_c * dt
         consts = _consts(veh, xp)
         t_min, t_max = xp.asarray(veh.thrust_min), xp.asarray(veh.thrust_max)
+        effects = has_marine_effects(veh)
 
         def substep(j, carry):
             x, thr, power = carry
             thr, f = actuator_step(thr, f_cmd, params.thruster, h)
-            tau = consts.B_T @ xp.clip(f, t_min, t_max)  # thrust held over the RK4 substep
+            f_out = xp.clip(f, t_min, t_max)
+            if effects:  # identified thruster dead band and per-thruster thrust factors (calibrated vehicles)
+                f_out = rov_thrust_effects(f_out, veh.dead_zone, veh.thrust_factor)
+            tau = consts.B_T @ f_out  # thrust held over the RK4 substep
             v_c = v_c0 + a_c * ((j + 0.5) * h)  # current at the substep midpoint
             x = marine.normalize_state(_rk4(_derivative, x, h, (tau, consts, v_c, a_c), xp))
             return x, thr, power + self._power(f, params) / n_sub
@@ -584,6 +599,7 @@ class ROVTask:
         usbl_s, p_m, p_v = position_step(s.usbl, xs[0:3], params.usbl, dt, n_usbl, u_usbl)
         depth_s, z_m, z_v = depth_step(s.depth, xs[2], params.depth, dt, n_depth, u_depth)
         dvl_s, v_m, v_v = dvl_step(s.dvl, xs[7:10], params.water_depth - xs[2], params.dvl, dt, n_dvl, u_dvl)
+        v_m = v_m + velocity_bias(veh, xp)  # identified DVL bias (calibrated vehicles)
         mag_s, m_m, m_v = mag_step(s.mag, qs, params.mag, dt, n_mag, u_mag)
         m = s.meas
         meas = xp.concatenate([
@@ -611,10 +627,11 @@ class ROVTask:
                   - params.terminal_penalty * fail)
         new = ROVState(x=x, thruster=thr, current=cur, current_mean=s.current_mean,
                        v_c=v_c1 if params.current_on else xp.zeros(3), imu=imu_s, usbl=usbl_s, depth=depth_s,
-                       dvl=dvl_s, mag=mag_s, meas=meas, station=s.station, psi_ref=s.psi_ref,
-                       prev_action=action * 1.0, time=s.time + dt, energy=s.energy + power * dt,
+                       dvl=dvl_s, mag=mag_s, meas=meas, meas_hist=push_history(s.meas_hist, meas),
+                       station=s.station, psi_ref=s.psi_ref, prev_action=action * 1.0, time=s.time + dt,
+                       energy=s.energy + power * dt,
                        time_in_tolerance=s.time_in_tolerance + dt * in_tol.astype(x.dtype))
-        obs = self._observe(new)
+        obs = self._observe(new, params)
         v_c_now = new.v_c
         dtype = x.dtype
         info = {
@@ -756,6 +773,11 @@ class ROVStationKeepEnv(SixDofEnv):
             multiplies every sensor noise level. water_density (1026 kg/m^3; 1000 for fresh water).
         Any other :class:`ROVTaskParams` field as a keyword (station_depth, bound, tolerance, ...).
         params: a full :class:`ROVTaskParams` (e.g. identified vehicle parameters) overriding the above.
+            Or just the vehicle: ``params=sixdof.identify.load("calibrated.json")`` (a
+            :class:`~sixdof.identify.calibrated.CalibratedROVParams`): its identified effects act in the env
+            (thruster force dead band [N], per-thruster thrust factors; the constant current ``current_ned``
+            added to the env's current, also with current=False; DVL bias on the DVL channels; ``sensor_delay``
+            [s] delays every measurement-derived observation, interpolated between steps; see :mod:`sixdof.dynamics.marine_effects`).
         randomize: domain randomisation {dotted path: relative half-range r}, each reset scales the value by
             U(1 - r, 1 + r) (per element for arrays), seeded. Useful paths: "vehicle.mass" (rigid-body mass;
             weight is "vehicle.W"), "vehicle.B" (buoyancy), "vehicle.added_mass", "vehicle.damping_linear",

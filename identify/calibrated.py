@@ -21,7 +21,8 @@ that embeds one) and returns a dynamics parameter object of the vehicle:
 What an env must do to honour the extension fields (QuadParams itself has none of them): scale rotor i's
 thrust by ``thrust_factor[i] * (V / v_ref)^battery_exponent * G(h)`` (e.g. rotor speed by the square root),
 add ``-com_offset x [0, 0, T]`` and ``external_torque`` to the body torque and ``external_force`` to the world
-force, i.e. pass the outputs of :func:`quad_effect_terms` to ``quad_step``.
+force, i.e. pass the outputs of :func:`quad_effect_terms` to ``quad_step``. The marine envs honour the AUV/ROV
+extension fields through :mod:`sixdof.dynamics.marine_effects` (the same functions the identification uses).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from sixdof.dynamics import quadcopter as qd
+from sixdof.dynamics.marine_effects import SENSOR_DELAY_MAX
 from sixdof.dynamics.params import array_field, params_dataclass, require_nonnegative, require_positive, static_field
 from sixdof.identify.effects import CF_PWM_TO_RPM, CF_ROTOR_RADIUS, GreyBoxModel, MarineModel, ModelData, QuadModel
 
@@ -126,6 +128,22 @@ def _marine_ext(base: type) -> type:
         thrust_factor: np.ndarray = array_field(np.ones(8 if base.__name__ == "ROVParams" else 1))  # -, per thruster
         effects: tuple = static_field(())
         calibration_source: str = static_field("")
+
+        def validate(self) -> None:
+            super().validate()
+            for n in ("current_ned", "velocity_bias"):
+                a = np.asarray(getattr(self, n), dtype=float)
+                if a.shape != (3,) or not np.all(np.isfinite(a)):
+                    raise ValueError(f"parameter {n} must be a finite 3-vector [m/s], got {a.tolist()}")
+            require_nonnegative("dead_zone", self.dead_zone, "N" if base.__name__ == "ROVParams" else "rad")
+            d = float(self.sensor_delay)
+            if not 0.0 <= d <= SENSOR_DELAY_MAX:
+                raise ValueError(f"parameter sensor_delay must be in [0, {SENSOR_DELAY_MAX}] s, got {d!r}")
+            tf = np.asarray(self.thrust_factor, dtype=float)
+            n_thr = 8 if base.__name__ == "ROVParams" else 1
+            if tf.shape != (n_thr,):
+                raise ValueError(f"parameter thrust_factor must have shape ({n_thr},), got {tf.shape}")
+            require_nonnegative("thrust_factor", tf)
 
     return Ext
 

@@ -675,6 +675,7 @@ class MarineModel(GreyBoxModel):
         super().__init__()
         from sixdof.dynamics import auv as _auv
         from sixdof.dynamics import rov as _rov
+        from sixdof.dynamics.marine_effects import SENSOR_DELAY_MAX
 
         if vehicle not in ("auv", "rov"):
             raise ValueError(f"vehicle must be 'auv' or 'rov', got {vehicle!r}")
@@ -695,7 +696,7 @@ class MarineModel(GreyBoxModel):
             S.append(ParamSpec("dead_zone", "rad", 0.0, 0.0, 0.2, 0.005, "fin deflection dead band"))
         for ax in "uvw":
             S.append(ParamSpec(f"velocity_bias_{ax}", "m/s", 0.0, -0.5, 0.5, 0.01, f"velocity sensor bias on {ax}"))
-        S.append(ParamSpec("sensor_delay", "s", 0.0, 0.0, 0.5, 0.01, "measurement delay relative to the controls"))
+        S.append(ParamSpec("sensor_delay", "s", 0.0, 0.0, SENSOR_DELAY_MAX, 0.01, "measurement delay relative to the controls"))
         n_thr = 8 if vehicle == "rov" else 1
         self.n_thrusters = n_thr
         for i in range(1, n_thr + 1):
@@ -734,6 +735,8 @@ class MarineModel(GreyBoxModel):
         import jax
         import jax.numpy as jnp
 
+        from sixdof.dynamics.marine_effects import auv_control_effects, rov_thrust_effects
+
         mod = self._mod
         base = self.params
         names = self.names
@@ -751,7 +754,7 @@ class MarineModel(GreyBoxModel):
             dz = th["dead_zone"]
             if vehicle == "rov":
                 k = jnp.stack([th[f"thrust_factor_{i}"] for i in range(1, n_thr + 1)])
-                ud = jnp.where(jnp.abs(u) > dz, u - dz * jnp.sign(u), 0.0 * u) * k
+                ud = rov_thrust_effects(u, dz, k)
                 p = dataclasses.replace(
                     base,
                     B=base.B + th["buoyancy_offset"],
@@ -761,11 +764,7 @@ class MarineModel(GreyBoxModel):
                 )
                 d = mod.rov_derivative(xs, ud, p, vc)
             else:
-                fins = u[:2]
-                fins = jnp.where(jnp.abs(fins) > dz, fins - dz * jnp.sign(fins), 0.0 * fins)
-                # propeller thrust factor applied as a shaft-speed factor sqrt(k) (thrust ~ n^2)
-                n_rpm = u[2] * jnp.sqrt(jnp.clip(th["thrust_factor_1"], 1e-6, None))
-                ud = jnp.concatenate([fins, jnp.reshape(n_rpm, (1,))])
+                ud = auv_control_effects(u, dz, th["thrust_factor_1"])  # fin dead band, sqrt(k) shaft speed
                 rho_g = base.rho * base.gravity
                 p = dataclasses.replace(
                     base,

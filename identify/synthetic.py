@@ -403,6 +403,7 @@ def simulate_marine(
     from sixdof.dynamics import auv as _auv
     from sixdof.dynamics import marine
     from sixdof.dynamics import rov as _rov
+    from sixdof.dynamics.marine_effects import auv_control_effects, rov_thrust_effects
     from sixdof.dynamics.rotations import euler_to_quat, quat_multiply, quat_normalize
     from sixdof.identify.effects import MarineModel
 
@@ -419,7 +420,7 @@ def simulate_marine(
             U[:, i] = 4.0 + 20.0 * _multisine(rng, n, dt, 0.03, 0.5)
         k = np.array([tv[f"thrust_factor_{i}"] for i in range(1, 9)])
         dz = tv["dead_zone"]
-        Uin = np.where(np.abs(U) > dz, U - dz * np.sign(U), 0.0) * k
+        Uin = rov_thrust_effects(U, dz, k)
         p = dataclasses.replace(base, B=float(base.B) + tv["buoyancy_offset"],
                                 added_mass=np.asarray(base.added_mass) * tv["added_mass_scale"],
                                 damping_linear=np.asarray(base.damping_linear) * tv["damping_linear_scale"],
@@ -432,8 +433,7 @@ def simulate_marine(
         U[:, 1] = np.deg2rad(12.0) * _multisine(rng, n, dt, 0.02, 0.3)
         U[:, 2] = 1250.0 + 250.0 * _multisine(rng, n, dt, 0.01, 0.1, 4)
         dz = tv["dead_zone"]
-        fins = np.where(np.abs(U[:, :2]) > dz, U[:, :2] - dz * np.sign(U[:, :2]), 0.0)
-        Uin = np.concatenate([fins, U[:, 2:] * np.sqrt(tv["thrust_factor_1"])], axis=1)
+        Uin = auv_control_effects(U, dz, np.float64(tv["thrust_factor_1"]))
         rho_g = float(base.rho) * float(base.gravity)
         p = dataclasses.replace(base, volume=float(base.volume) + tv["buoyancy_offset"] / rho_g,
                                 M_A=np.asarray(base.M_A) * tv["added_mass_scale"],
