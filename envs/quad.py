@@ -302,7 +302,7 @@ class QuadTask:
             motor, w = actuator_step(motor, w_cmd, params.motor, h)
             f_ext = tau_ext = None
             if effect_terms is not None:  # per-rotor thrust factors, CoM offset, battery, ground effect, ...
-                w, f_ext, tau_ext = effect_terms(params.vehicle, x, w)
+                w, f_ext, tau_ext = effect_terms(params.vehicle, x, w, wind=wind)
             x = qd.quad_step(x, w, params.vehicle, h, wind_world=wind, f_ext_world=f_ext, tau_ext_body=tau_ext)
             return x, motor, power + xp.sum(params.vehicle.k_Q * w**3) / params.substeps
 

@@ -11,7 +11,8 @@ that embeds one) and returns a dynamics parameter object of the vehicle:
   alike), ``k_drag_z`` (plus the identified extra linear drag at hover rotor speed) and ``body_drag[2]``
   changed, plus extension fields the nominal model lacks: ``thrust_factor`` (per rotor, relative to
   nominal), ``com_offset`` [m, FLU], ``battery_exponent`` / ``v_ref`` [V], ``external_force`` [N, ENU],
-  ``external_torque`` [N m, FLU], ``ground_effect_gain`` / ``rotor_radius`` [m], and the static
+  ``external_torque`` [N m, FLU], ``ground_effect_gain`` / ``rotor_radius`` [m], ``rotor_drag_moment``
+  [N m/(m/s)], and the static
   ``effects`` (keys in the order added). :func:`quad_effect_terms` turns them into the ``w``,
   ``f_ext_world`` and ``tau_ext_body`` arguments of :func:`sixdof.dynamics.quadcopter.quad_step`.
 * AUV / ROV: :class:`CalibratedAUVParams` / :class:`CalibratedROVParams` (subclasses of the vehicle's
@@ -20,7 +21,8 @@ that embeds one) and returns a dynamics parameter object of the vehicle:
 
 What an env must do to honour the extension fields (QuadParams itself has none of them): scale rotor i's
 thrust by ``thrust_factor[i] * (V / v_ref)^battery_exponent * G(h)`` (e.g. rotor speed by the square root),
-add ``-com_offset x [0, 0, T]`` and ``external_torque`` to the body torque and ``external_force`` to the world
+add ``-com_offset x [0, 0, T]``, ``external_torque`` and ``rotor_drag_moment (v_y, -v_x, 0)`` (body FLU
+velocity) to the body torque and ``external_force`` to the world
 force, i.e. pass the outputs of :func:`quad_effect_terms` to ``quad_step``. The marine envs honour the AUV/ROV
 extension fields through :mod:`sixdof.dynamics.marine_effects` (the same functions the identification uses).
 """
@@ -76,6 +78,7 @@ class CalibratedQuadParams(qd.QuadParams):
     drag_linear: float = 0.0  # kg/s, extra linear drag along z (already folded into k_drag_z at hover speed)
     ground_effect_gain: float = 0.0  # -, K_ge of G(h) = 1 / (1 - K_ge (R / 4h)^2)
     rotor_radius: float = CF_ROTOR_RADIUS  # m, R of the ground effect
+    rotor_drag_moment: float = 0.0  # N m/(m/s), body torque k (v_y, -v_x, 0) from the body FLU velocity
     effects: tuple = static_field(())  # effect keys in the order the loop added them
     calibration_source: str = static_field("")
 
@@ -94,14 +97,16 @@ class CalibratedQuadParams(qd.QuadParams):
         require_positive("rotor_radius", self.rotor_radius, "m")
 
 
-def quad_effect_terms(params: Any, x: Any, w: Any, vbat: Any = None) -> tuple[Any, Any, Any]:
+def quad_effect_terms(params: Any, x: Any, w: Any, vbat: Any = None, wind: Any = None) -> tuple[Any, Any, Any]:
     """(w_eff, f_ext_world, tau_ext_body) implementing the calibrated effects for ``quad_step``.
 
     ``x`` (13,) state (ENU/FLU), ``w`` (4,) commanded rotor speeds [rad/s], ``vbat`` battery voltage [V]
-    (None: v_ref). Plain QuadParams give (w, 0, 0). Rotor speeds are scaled by sqrt(thrust factor x battery
+    (None: v_ref), ``wind`` (3,) air velocity [m/s, ENU] (None: still air; the drag moment uses the
+    airspeed). Plain QuadParams give (w, 0, 0). Rotor speeds are scaled by sqrt(thrust factor x battery
     x ground effect) so thrust and rotor torque both scale with the factor.
     """
     from sixdof.dynamics.backend import namespace
+    from sixdof.dynamics.rotations import quat_to_rotmat
 
     xp = namespace(x, w)
     if not isinstance(params, CalibratedQuadParams):
@@ -115,6 +120,9 @@ def quad_effect_terms(params: Any, x: Any, w: Any, vbat: Any = None) -> tuple[An
     T = params.k_T * xp.sum(w_eff * w_eff)
     c = xp.asarray(params.com_offset)
     tau = -xp.cross(c, xp.stack([0.0 * T, 0.0 * T, T])) + xp.asarray(params.external_torque)
+    v_air = x[3:6] if wind is None else x[3:6] - wind
+    v_b = quat_to_rotmat(x[6:10]).T @ v_air  # body FLU airspeed
+    tau = tau + params.rotor_drag_moment * xp.stack([v_b[1], -v_b[0], 0.0 * v_b[0]])
     return w_eff, xp.asarray(params.external_force), tau
 
 
@@ -388,6 +396,8 @@ def to_params(cal: Calibration) -> Any:
             external_torque=flip * np.array([th["external_torque_x"], th["external_torque_y"], th["external_torque_z"]])
             * (1.0 if cal.vehicle == "crazyflie" else float(base.mass) * float(base.gravity)),
             drag_linear=th["drag_linear"], ground_effect_gain=max(th["ground_effect_gain"], 0.0),
+            rotor_drag_moment=th.get("rotor_drag_moment", 0.0)
+            * (1.0 if cal.vehicle == "crazyflie" else float(base.mass) * float(base.gravity)),
             effects=keys, calibration_source=cal.source or "")
     if cal.vehicle in ("auv", "rov"):
         model = MarineModel(cal.vehicle)

@@ -513,6 +513,9 @@ class QuadModel(GreyBoxModel):
                                f"constant external torque about body {ax} ({body_frame})"))
         S.append(ParamSpec("ground_effect_gain", "1", 0.0, 0.0, 30.0, 1.0,
                            "K_ge in G(h) = 1 / (1 - K_ge (R/4h)^2)"))
+        S.append(ParamSpec("rotor_drag_moment", t_unit + "/(m/s)", 0.0, -0.5 * t_scale, 0.5 * t_scale,
+                           0.01 * t_scale, "roll/pitch moment per horizontal body speed (blade flapping, rotor "
+                           "drag above the CoM); > 0 tilts the vehicle back against its motion"))
         self.specs = S
         E: dict[str, Effect] = {}
 
@@ -541,6 +544,9 @@ class QuadModel(GreyBoxModel):
                    "constant external roll/pitch torque", {"axis": "xy"}, prior=1))
         add(Effect("ground_effect", "ground_effect", ("ground_effect_gain",), "thrust gain close to the ground",
                    {}, ("h",)))
+        add(Effect("rotor_drag_moment", "rotor_drag_moment", ("rotor_drag_moment",),
+                   "roll/pitch moment proportional to the horizontal speed (blade flapping / rotor drag acting "
+                   "above the CoM; Mahony, Kumar & Corke, IEEE RAM 2012, sec. 'rotor drag')", {}, ("v_body",)))
         self.effects = E
         self.nominal_free = []
 
@@ -647,7 +653,21 @@ class QuadModel(GreyBoxModel):
         Ainv = np.linalg.inv(A)
         tau = np.array([th["external_torque_x"], th["external_torque_y"], th["external_torque_z"]])
         F0p = np.outer(c["T0"], Ainv[:, 0]) + np.outer(1.0 / scale, Ainv[:, 1:] @ (-tau))
+        vb = data.inputs.get("v_body")
+        if th["rotor_drag_moment"] != 0.0 and vb is not None:
+            tau_v = th["rotor_drag_moment"] * self.drag_moment_direction(vb)  # (N, 3)
+            F0p = F0p + ((-tau_v) @ Ainv[:, 1:].T) / scale[:, None]
         return np.concatenate([f[:, None], self.pattern(F0p)], axis=1)
+
+    def drag_moment_direction(self, v_body: np.ndarray) -> np.ndarray:
+        """(N, 3) moment per unit ``rotor_drag_moment`` for horizontal body velocities ``v_body`` (N, 2) [m/s]
+        in the model's body frame: -e_up x v (FLU: (v_y, -v_x, 0); FRD: (-v_y, v_x, 0)), which pitches the nose
+        up when flying forward (the rotor disks flap back)."""
+        vx, vy = v_body[:, 0], v_body[:, 1]
+        z = np.zeros_like(vx)
+        if self.body_frame == "FRD":
+            return np.stack([-vy, vx, z], axis=1)
+        return np.stack([vy, -vx, z], axis=1)
 
 
 # --------------------------------------------------------------------------------------------- marine
@@ -908,7 +928,9 @@ def crazyflie_data(
                                      f"{h_min:g} m for >= {min_duration:g} s)")
     J = np.asarray(p.inertia)
     g = float(p.gravity)
-    parts_y, parts_in, segs, srcs, ts = [], {k: [] for k in ("cmd", "vbat", "vz", "h")}, [], [], []
+    has_yaw = "stateEstimate.yaw" in ds
+    in_keys = ("cmd", "vbat", "vz", "h") + (("v_body",) if has_yaw else ())
+    parts_y, parts_in, segs, srcs, ts = [], {k: [] for k in in_keys}, [], [], []
     regs: dict[str, list] = {}
     off = 0
     has_v = "pm.vbat" in ds or "pm.vbatMV" in ds
@@ -930,6 +952,10 @@ def crazyflie_data(
             parts_in["vbat"].append(np.full(i1 - i0, CF_V_REF))
         parts_in["vz"].append(v[:, 2])
         parts_in["h"].append(h[sl])
+        if has_yaw:  # world ENU -> body FLU horizontal velocity (tilt of a few degrees neglected)
+            psi = np.deg2rad(ds["stateEstimate.yaw"][sl])
+            c_, s_ = np.cos(psi), np.sin(psi)
+            parts_in["v_body"].append(np.stack([c_ * v[:, 0] + s_ * v[:, 1], -s_ * v[:, 0] + c_ * v[:, 1]], axis=1))
         for j in range(4):
             regs.setdefault(f"cmd_m{j + 1}", []).append(cmd[sl, j])
         regs.setdefault("vbat", []).append(parts_in["vbat"][-1])
@@ -946,6 +972,8 @@ def crazyflie_data(
             "drone": log.metadata.get("drone"), "condition": log.metadata.get("condition"), "has_vbat": has_v,
             "segments_dropped": dropped, "rate_hz": rate, "source": src,
             "has_h": True, "has_vz": True}
+    if not has_yaw:
+        meta["warnings"].append("stateEstimate.yaw not logged: rotor_drag_moment is not a candidate")
     if not has_v:
         meta["warnings"].append("battery voltage not logged: battery_thrust is not a candidate")
     if cmd_kind == "motor":
@@ -1038,6 +1066,10 @@ def px4_data(log: Any, *, model: QuadModel | None = None, fc: Any = (2.0, 1.0, 1
     chans = need + (["battery_status.voltage_v"] if has_v else [])
     opt = [c for c in ("vehicle_land_detected.landed",) if c in names]
     meth = {c: "zoh" for c in cmd_names + ["vehicle_status.armed"] + opt}
+    vb_names = ["vehicle_local_position.vx", "vehicle_local_position.vy"] + [f"vehicle_attitude.q[{i}]" for i in range(4)]
+    has_vb = all(c in names for c in vb_names)
+    if has_vb:
+        chans = chans + vb_names
     ds = resample(log, chans + opt, rate=rate, methods={c: meth.get(c, "linear") for c in chans + opt})
     t = ds.t
     acc = np.stack([log[c].values for c in acc_names], axis=1)
@@ -1064,7 +1096,7 @@ def px4_data(log: Any, *, model: QuadModel | None = None, fc: Any = (2.0, 1.0, 1
     if not kept:
         raise UnusableDataError(src, f"no airborne segment (armed, not landed, motors > 0.05, height > {h_min:g} m, "
                                      f">= {min_duration:g} s)")
-    ys, ins, segs, srcs, ts = [], {k: [] for k in ("cmd", "vbat", "vz", "h")}, [], [], []
+    ys, ins, segs, srcs, ts = [], {k: [] for k in ("cmd", "vbat", "vz", "h") + (("v_body",) if has_vb else ())}, [], [], []
     regs: dict[str, list] = {}
     off = 0
     for a, b in kept:
@@ -1076,6 +1108,12 @@ def px4_data(log: Any, *, model: QuadModel | None = None, fc: Any = (2.0, 1.0, 1
         ins["vbat"].append(ds["battery_status.voltage_v"][sl] if has_v else np.full(i1 - i0, 1.0))
         ins["vz"].append(-ds["vehicle_local_position.vz"][sl])
         ins["h"].append(h[sl])
+        if has_vb:  # NED -> body FRD horizontal velocity through the yaw of vehicle_attitude.q (w, x, y, z)
+            qw, qx, qy, qz = (ds[f"vehicle_attitude.q[{i}]"][sl] for i in range(4))
+            psi = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+            vn, ve = ds["vehicle_local_position.vx"][sl], ds["vehicle_local_position.vy"][sl]
+            c_, s_ = np.cos(psi), np.sin(psi)
+            ins["v_body"].append(np.stack([c_ * vn + s_ * ve, -s_ * vn + c_ * ve], axis=1))
         for j in range(n):
             regs.setdefault(f"cmd_m{j + 1}", []).append(cmd[sl, j])
         if has_v:
@@ -1090,6 +1128,8 @@ def px4_data(log: Any, *, model: QuadModel | None = None, fc: Any = (2.0, 1.0, 1
     warns = list(getattr(log, "warnings", []))
     if not has_v:
         warns.append("battery voltage not measured: battery_thrust is not a candidate")
+    if not has_vb:
+        warns.append("horizontal velocity / attitude not logged: rotor_drag_moment is not a candidate")
     meta = {"model": "px4", "warnings": warns, "has_vbat": has_v, "segments_dropped": dropped, "rate_hz": rate,
             "source": src, "hover_thrust": mdl.hover_thrust, "sys_autostart": log.metadata.get("sys_autostart"),
             "command_signal": "actuator_motors.control"}

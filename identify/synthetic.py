@@ -55,6 +55,7 @@ QUAD_CASES: dict[str, list[dict[str, float]]] = {
     "external_force": [{"external_force_z": -0.015}, {"external_force_z": 0.03}],
     "external_torque@z": [{"external_torque_z": 2e-4}, {"external_torque_z": -4e-4}],
     "ground_effect": [{"ground_effect_gain": 4.0}, {"ground_effect_gain": 8.0}],
+    "rotor_drag_moment": [{"rotor_drag_moment": 1.5e-3}, {"rotor_drag_moment": 3e-3}],
 }
 
 #: marine cases per vehicle: effect key -> list of {param: value}
@@ -142,7 +143,7 @@ def crazyflie_reference(profile: str = "rich", dt: float = 0.005) -> dict[str, n
 _QUAD_TRUE_KEYS = ("battery_exponent", "thrust_factor_1", "thrust_factor_2", "thrust_factor_3", "thrust_factor_4",
                    "com_offset_x", "com_offset_y", "mass_change", "drag_linear", "drag_quadratic", "motor_tau",
                    "external_force_z", "external_torque_x", "external_torque_y", "external_torque_z",
-                   "ground_effect_gain", "pendulum_mass", "pendulum_length", "pendulum_theta0")
+                   "ground_effect_gain", "rotor_drag_moment", "pendulum_mass", "pendulum_length", "pendulum_theta0")
 
 
 def _quad_truth(effects: dict[str, float] | None, base: qd.QuadParams) -> dict[str, float]:
@@ -238,7 +239,9 @@ def _quad_sim_fn(dt: float, n_sub: int):
             pend = jnp.concatenate([th_p, om_p])
             F_str = mp * (g + a_s[2]) * jnp.stack([jnp.sin(th_p[0]), jnp.sin(th_p[1]), -jnp.cos(th_p[0]) * jnp.cos(th_p[1])])
             Rq = quat_to_rotmat(q)
-            tau_ext_all = tau_ext + jnp.cross(r_att, Rq.T @ F_str)
+            v_b = Rq.T @ v  # body FLU velocity: blade-flapping / rotor-drag moment k (v_y, -v_x, 0)
+            tau_drag = truth["rotor_drag_moment"] * jnp.stack([v_b[1], -v_b[0], 0.0])
+            tau_ext_all = tau_ext + jnp.cross(r_att, Rq.T @ F_str) + tau_drag
             x_new = x
             for _ in range(n_sub):  # commands held over the control period; lag and rigid body per substep
                 Tm_next = am * Tm + (1.0 - am) * T_tgt

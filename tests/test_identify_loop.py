@@ -8,6 +8,8 @@ the AUV) run with SIXDOF_LONG_TESTS=1; the full confusion table is produced by
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import os
@@ -88,7 +90,7 @@ def test_folds_cover_all_used_samples_once(quad):
 
 # ------------------------------------------------------------------------------------------- selection
 QUICK = ["rotor_thrust_loss@3", "com_offset", "mass_change", "battery_thrust", "external_torque@z",
-         "motor_time_constant", "linear_drag", "ground_effect"]
+         "motor_time_constant", "linear_drag", "ground_effect", "rotor_drag_moment"]
 
 
 @pytest.mark.parametrize("key", QUICK if not LONG else list(QUAD_CASES))
@@ -225,6 +227,13 @@ def test_calibrated_params_load_into_quad_env(quad, tmp_path):
     assert w_eff[2] == pytest.approx(1700.0 * math.sqrt(0.8)) and np.allclose(f_ext, 0)
     T = p.k_T * np.sum(w_eff**2)
     assert tau[0] == pytest.approx(-0.002 * T)  # -c x [0, 0, T]: roll torque -y_c T
+    # rotor drag moment: flying forward (+x, FLU) pitches the nose up (negative torque about +y)
+    p2 = dataclasses.replace(p, rotor_drag_moment=4e-4, com_offset=np.zeros(3))
+    x_fwd = qd.make_state((0, 0, 1.0), velocity=(0.5, 0, 0))
+    _, _, tau_fwd = quad_effect_terms(p2, x_fwd, w)
+    assert tau_fwd[1] == pytest.approx(-4e-4 * 0.5) and abs(tau_fwd[0]) < 1e-15
+    _, _, tau_wind = quad_effect_terms(p2, x_fwd, w, wind=np.array([0.5, 0, 0]))  # moving with the air
+    assert np.allclose(tau_wind, 0.0)
     env = gym.make("QuadHover-v0", vehicle=p)
     obs, _ = env.reset(seed=0)
     assert obs.shape == env.observation_space.shape

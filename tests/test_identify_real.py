@@ -56,6 +56,17 @@ def test_normal_flights_need_mass_and_yaw_torque(e9_calibration):
     assert cal.spread and cal.spread["thrust_factor_3"]["std"] < 0.05
 
 
+def test_normal_flights_show_a_speed_dependent_pitch_moment(e9_calibration):
+    """The nominal model has no moment from horizontal speed; the real flights along x need one (the commanded
+    thrust centre follows v_x), with the sign of blade flapping / rotor drag above the CoM (nose up when
+    flying forward: k > 0) and a size well above its standard error."""
+    cal, res, model, _ = e9_calibration
+    assert "rotor_drag_moment" in cal.effect_keys
+    e = [x for x in cal.effects if x["key"] == "rotor_drag_moment"][0]
+    k, se = e["parameters"][0]["value"], e["parameters"][0]["stderr"]
+    assert 1e-4 < k < 2e-3 and k > 5 * se, (k, se)  # N m per m/s
+
+
 def test_taped_propeller_found_at_rotor_3_in_time(e9_calibration, cp):
     from sixdof.identify.calibrated import diagnose
     from sixdof.identify.report import build_report, validate_report
