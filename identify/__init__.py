@@ -58,7 +58,7 @@ __all__ = [
 # --- calibration loop (effects, fit, residual analysis, selection loop, reports, calibrated parameters)
 from sixdof.identify.effects import (  # noqa: E402
     Effect, GreyBoxModel, MarineModel, ModelData, ParamSpec, QuadModel, UnusableDataError, concat_data,
-    crazyflie_data, marine_data, px4_data, px4_model,
+    crazyflie_data, marine_data, marine_log, marine_log_data, px4_data, px4_model,
 )
 from sixdof.identify.fit import FitResult, fit  # noqa: E402
 from sixdof.identify.residuals import analyze_residuals, error_metrics  # noqa: E402
@@ -71,7 +71,7 @@ from sixdof.identify.report import build_report, validate_report, write_report  
 
 __all__ += [
     "Effect", "GreyBoxModel", "MarineModel", "ModelData", "ParamSpec", "QuadModel", "UnusableDataError",
-    "concat_data", "crazyflie_data", "marine_data", "px4_data", "px4_model", "FitResult", "fit",
+    "concat_data", "crazyflie_data", "marine_data", "marine_log", "marine_log_data", "px4_data", "px4_model", "FitResult", "fit",
     "analyze_residuals", "error_metrics", "LoopConfig", "LoopResult", "run_loop", "CalibratedAUVParams",
     "CalibratedQuadParams", "CalibratedROVParams", "Calibration", "calibrate", "diagnose", "load",
     "load_calibration", "quad_effect_terms", "save_calibration", "to_params", "build_report", "validate_report",

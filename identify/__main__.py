@@ -14,9 +14,11 @@ and per diagnosed log ``DIR/<log name>/report.{json,md}`` with figures; with exa
 Exit status: 0 on success; 2 when an input is unusable (one line per unusable file on stderr, the usable
 ones are still processed), when no baseline log is usable, or on bad arguments.
 
-Vehicles: ``crazyflie`` (CrazyPAD / Bitcraze uSD motor logs), ``px4`` (ULog multirotor). The marine models
-(``auv``, ``rov``) are driven from Python (:func:`sixdof.identify.synthetic.simulate_marine`,
-:func:`sixdof.identify.effects.marine_data`), not from log files.
+Vehicles: ``crazyflie`` (CrazyPAD / Bitcraze uSD motor logs), ``px4`` (ULog multirotor), ``auv`` (REMUS 100)
+and ``rov`` (BlueROV2 Heavy) from CSV/Parquet logs in the project schema with the columns of
+:data:`sixdof.identify.effects.MARINE_STATE_COLUMNS` (13-state, NED/FRD) and
+:func:`sixdof.identify.effects.marine_control_columns` (write them with
+:func:`sixdof.identify.effects.marine_log` + :func:`sixdof.identify.csvlog.write_csv_log`).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-VEHICLES = ("crazyflie", "px4")
+VEHICLES = ("crazyflie", "px4", "auv", "rov")
 _LOG_EXT = (".bin", ".ulg", ".ulog", ".csv", ".parquet")
 
 
@@ -117,6 +119,10 @@ def _prepare(vehicle: str, path: str, progress: _Progress):
     log = load_log(path)
     if vehicle == "crazyflie":
         return crazyflie_data(log), None
+    if vehicle in ("auv", "rov"):
+        from sixdof.identify.effects import marine_log_data
+
+        return marine_log_data(log, vehicle), None
     model = px4_model(log)
     return px4_data(log, model=model), model
 
@@ -269,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         reports.append(rep)
         eff = "; ".join(_effect_brief(e) for e in rep["effects"]) or "no effect"
         prog(f"  -> {eff}; held-out NRMSE {rep['error_before']['overall']['nrmse_mean']:.3g} -> "
-             f"{rep['error_after']['overall']['nrmse_mean']:.3g}; {rep['unexplained']['statement'][:120]} "
+             f"{rep['error_after']['overall']['nrmse_mean']:.3g}; {rep['unexplained']['statement']} "
              f"({dt:.1f} s analysis, {dt_total:.1f} s with report and figures)")
         summaries.append({"file": path, "status": "ok", "report": str(sub / "report.json"), "effects": rep["effects"],
                           "error_before": rep["error_before"]["overall"], "error_after": rep["error_after"]["overall"],

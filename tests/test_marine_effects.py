@@ -230,3 +230,40 @@ def test_auv_fin_dead_band_and_current():
     _, X_c = rollout("AUVDepth-v0", 0 * A, params=auv_cal(current_ned=np.array([0.0, 0.3, 0.0])), **QUIET)
     d_east = (X_c[-1, 1] - X_c[-11, 1]) - (X_zero[-1, 1] - X_zero[-11, 1])
     assert d_east == pytest.approx(0.3 * 1.0, abs=0.03)
+
+
+# ------------------------------------------------------------------------------------- marine logs, CLI
+def test_marine_csv_logs_run_through_the_cli(tmp_path, capsys):
+    """ROV logs in the project CSV schema (as the simulator writes them): calibrate on an effect-free run,
+    diagnose a run with thruster 5 at 0.6 thrust; a log lacking a thruster column is unusable (exit 2)."""
+    from sixdof.identify.__main__ import main
+    from sixdof.identify.csvlog import write_csv_log
+    from sixdof.identify.effects import marine_log, marine_log_data
+    from sixdof.identify.logs import load_log
+    from sixdof.identify.synthetic import simulate_marine
+
+    paths = {}
+    for name, eff, seed in (("normal", {}, 1), ("thruster5", {"thrust_factor_5": 0.6}, 2)):
+        md = simulate_marine("rov", eff, seed=seed, duration=40.0)
+        log = marine_log(md.inputs["x"], md.inputs["u"], 1.0 / md.fs, "rov", source=name)
+        paths[name] = write_csv_log(log, tmp_path / f"{name}.csv", vehicle="rov")
+    back = marine_log_data(load_log(paths["normal"]), "rov")
+    assert back.n == md.n and np.allclose(back.inputs["u"], simulate_marine("rov", {}, seed=1, duration=40.0).inputs["u"])
+    rc = main(["--vehicle", "rov", "--baseline", str(paths["normal"]), "--", str(paths["thruster5"]),
+               "--out", str(tmp_path / "out"), "--no-plots", "--quiet"])
+    assert rc == 0
+    rep = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert rep["body_frame"] == "FRD" and rep["effects"][0]["key"] == "thruster_loss@5"
+    assert rep["effects"][0]["thrust_factor"] == pytest.approx(0.6, abs=0.02)
+    assert isinstance(load(tmp_path / "out" / "calibrated.json"), CalibratedROVParams)
+    # a log without thrust3 is reported, naming the column
+    import pandas as pd
+
+    df = pd.read_csv(paths["normal"]).drop(columns=["thrust3[N]"])
+    bad = tmp_path / "bad.csv"
+    df.to_csv(bad, index=False)
+    capsys.readouterr()
+    rc = main(["--vehicle", "rov", "--baseline", str(paths["normal"]), "--", str(bad), "--out",
+               str(tmp_path / "out2"), "--no-plots", "--quiet"])
+    assert rc == 2
+    assert "thrust3" in capsys.readouterr().err
