@@ -11,10 +11,11 @@ Models (all equation-error / one-step-prediction formulations on measured states
 
 * :class:`QuadModel` -- multirotor thrust and torque balance from motor commands (Crazyflie CrazyPAD motor
   logs, PX4 ULog, or synthetic logs). Channels ``f_thrust`` (specific thrust along the thrust axis,
-  m/s^2) and ``tau_x``, ``tau_y``, ``tau_z`` (body torque balance, N m; normalised units for PX4).
+  m/s^2) and the commanded thrust centre ``thrust_center_x``, ``thrust_center_y`` and ``yaw_arm`` [m]
+  (torque balance, see the class).
 * :class:`MarineModel` -- Fossen 6-DoF AUV (REMUS 100) or ROV (BlueROV2 Heavy): body-frame acceleration
   ``nu_dot`` predicted from the measured state and controls (channels ``du``, ``dv``, ``dw``, ``dp``,
-  ``dq``, ``dr``; m/s^2, rad/s^2).
+  ``dq``, ``dr``; m/s^2, rad/s^2), from measured arrays or marine logs (:func:`marine_log_data`).
 
 Both compare low-pass filtered (zero-phase Butterworth, per segment) measured channels with the identically
 filtered prediction; the filter removes the controller's sample-to-sample command jitter, which the motors
@@ -113,7 +114,7 @@ EQUIVALENT = {"external_force": "mass_change", "external_torque@xy": "com_offset
 #: library names by vehicle kind (the order is the report order of the confusion table)
 EFFECT_NAMES = {
     "quad": ("battery_thrust", "rotor_thrust_loss", "com_offset", "mass_change", "linear_drag", "quadratic_drag",
-             "motor_time_constant", "external_force", "external_torque", "ground_effect"),
+             "motor_time_constant", "external_force", "external_torque", "ground_effect", "rotor_drag_moment"),
     "marine": ("ocean_current", "buoyancy_offset", "added_mass_mismatch", "linear_damping_mismatch",
                "quadratic_damping_mismatch", "actuator_dead_zone", "velocity_sensor_bias", "sensor_delay",
                "thruster_loss"),
@@ -441,7 +442,9 @@ class QuadModel(GreyBoxModel):
 
     A rotor with factor k < 1 then needs ~1/k more commanded thrust (1/sqrt(k) more speed), a CoM offset
     (x_c, y_c) moves commanded thrust towards the nearer rotors without changing the yaw pattern, and a
-    constant external torque shifts the pattern for every thrust. The noise (controller transients, rotor
+    constant external torque shifts the pattern for every thrust, and the rotor drag moment
+    ``k (v_y, -v_x, 0)`` (FLU body velocity; FRD ``k (-v_y, v_x, 0)``) shifts it in proportion to the
+    horizontal speed (input ``v_body``: estimator velocity rotated by the logged yaw). The noise (controller transients, rotor
     aerodynamics) stays on the measured side, so the factors are not shrunk towards zero as they would be by
     regressing a zero torque on noisy commands.
 
