@@ -269,8 +269,8 @@ class AUVState(NamedTuple):
     dvl: DVLState
     mag: MagnetometerState
     nav: PositionState
-    meas: Array  # (13,) held measurements (see N_MEAS)
-    meas_hist: Array  # (L, 13) past held measurements, newest first (L = 1 unless the vehicle has a sensor delay)
+    meas_hist: Array  # (L, 13) held measurements (see N_MEAS), newest first: [0] now, [j] j steps ago
+    #                   (L = 1 unless the vehicle has an identified sensor delay)
     refs: Array  # (2, 2) [[z_ref, psi_ref] before, [z_ref, psi_ref] after the target change] (depth/heading)
     t_change: Array  # s, time of the target change (1e9: none)
     waypoints: Array  # (N_WAYPOINTS + 1, 3): start position, then the waypoints [m, NED] (waypoint mode)
@@ -482,7 +482,7 @@ class AUVTask:
         return xp.abs(2.0 * math.pi * n * Q)
 
     def _observe(self, s: AUVState, params: AUVTaskParams) -> Array:
-        xp = namespace(s.meas)
+        xp = namespace(s.meas_hist)
         m = seen_measurements(s.meas_hist, params.vehicle, params.dt)
         z_m, psi_m = m[0], m[7]
         if params.mode == "waypoint":
@@ -582,7 +582,7 @@ class AUVTask:
             target, psi_ref = xp.stack([start[0], start[1], refs[0, 0]]), refs[0, 1]
         zero = xp.zeros(())
         s = AUVState(x=x0, act=act, current=cur_s, current_mean=xp.stack([V_mean, beta_mean]), v_c=v_c, imu=imu_s,
-                     depth=depth_s, dvl=dvl_init(params.dvl), mag=mag_init(params.mag), nav=nav_s, meas=meas,
+                     depth=depth_s, dvl=dvl_init(params.dvl), mag=mag_init(params.mag), nav=nav_s,
                      meas_hist=init_history(meas, params.vehicle, params.dt),
                      refs=refs, t_change=t_change, waypoints=waypoints, wp_index=xp.asarray(0), target=target,
                      psi_ref=psi_ref, prev_action=xp.zeros(self.action_size), time=zero, energy=zero,
@@ -644,7 +644,7 @@ class AUVTask:
         v_m = v_m + velocity_bias(veh, xp)  # identified DVL bias (calibrated vehicles)
         q_tilt = euler_to_quat(att_m[0], att_m[1], eul[2])
         mag_s, m_m, m_v = mag_step(s.mag, x[3:7], params.mag, dt, n_mag, u_mag, q_tilt=q_tilt)
-        m = s.meas
+        m = s.meas_hist[0]  # the held measurements of the previous step
         if mode == "waypoint":
             nav_s, p_m, p_v = position_step(s.nav, x[0:3], params.nav, dt, n_nav, u_nav)
             fix = xp.where(p_v > 0.5, p_m, m[8:11])
@@ -697,7 +697,7 @@ class AUVTask:
         if mode == "waypoint":
             reward = reward + params.waypoint_bonus * reached + params.success_bonus * success
         new = AUVState(x=x, act=act, current=cur, current_mean=s.current_mean, v_c=v_c1, imu=imu_s, depth=depth_s,
-                       dvl=dvl_s, mag=mag_s, nav=nav_s, meas=meas, meas_hist=push_history(s.meas_hist, meas),
+                       dvl=dvl_s, mag=mag_s, nav=nav_s, meas_hist=push_history(s.meas_hist, meas),
                        refs=s.refs, t_change=s.t_change,
                        waypoints=s.waypoints, wp_index=wp_index, target=target, psi_ref=psi_ref,
                        prev_action=action * 1.0, time=time, energy=s.energy + e_step,
@@ -831,9 +831,10 @@ _ARGS = """
         params: a full :class:`AUVTaskParams` (e.g. identified vehicle parameters) overriding the above.
             Or just the vehicle: ``params=sixdof.identify.load("calibrated.json")`` (a
             :class:`~sixdof.identify.calibrated.CalibratedAUVParams`): its identified effects act in the env
-            (fin dead band [rad], propeller thrust factor; the constant current ``current_ned`` added to the env's
-            current, also with current=False; DVL bias on the DVL channels; ``sensor_delay`` [s] delays
-            every measurement-derived observation, interpolated between steps; see :mod:`sixdof.dynamics.marine_effects`).
+            (fin dead band [rad], propeller thrust factor; the constant current ``current_ned`` added to the
+            env's current, also with current=False; DVL bias on the DVL channels; ``sensor_delay`` [s] delays
+            every measurement-derived observation, interpolated between steps; see
+            :mod:`sixdof.dynamics.marine_effects`).
         randomize: domain randomisation {{dotted path: relative half-range r}}; each reset scales the value by
             U(1 - r, 1 + r) (per element for arrays), seeded. Useful paths: "vehicle.mass" (weight W = m g),
             "vehicle.volume" (buoyancy B = rho g V; W = B nominally), "vehicle.M_A" (added mass; the default is

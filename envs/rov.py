@@ -256,8 +256,9 @@ class ROVState(NamedTuple):
     depth: DepthState
     dvl: DVLState
     mag: MagnetometerState
-    meas: Array  # (14,) held measurements [p_fix (3) m, depth m, dvl (3) m/s, gyro (3) rad/s, accel (3) m/s^2, psi rad]
-    meas_hist: Array  # (L, 14) past held measurements, newest first (L = 1 unless the vehicle has a sensor delay)
+    meas_hist: Array  # (L, 14) held measurements [p_fix (3) m, depth m, dvl (3) m/s, gyro (3) rad/s, accel (3)
+    #                   m/s^2, psi rad], newest first: [0] now, [j] j steps ago (L = 1 unless the vehicle has an
+    #                   identified sensor delay)
     station: Array  # (3,) station position [m, NED]
     psi_ref: Array  # station heading [rad]
     prev_action: Array  # (action_size,)
@@ -479,7 +480,7 @@ class ROVTask:
         return params.thruster_power_max * xp.sum(frac * xp.sqrt(frac))
 
     def _observe(self, s: ROVState, params: ROVTaskParams) -> Array:
-        xp = namespace(s.meas)
+        xp = namespace(s.meas_hist)
         m = seen_measurements(s.meas_hist, params.vehicle, params.dt)
         e_n, e_e = m[0] - s.station[0], m[1] - s.station[1]
         e_d = m[3] - s.station[2]
@@ -531,7 +532,7 @@ class ROVTask:
         z = xp.zeros(())
         s = ROVState(x=x0, thruster=thr, current=cur_s, current_mean=xp.stack([V_mean, beta_mean]), v_c=v_c,
                      imu=imu_s, usbl=usbl_s, depth=depth_s, dvl=dvl_init(params.dvl), mag=mag_init(params.mag),
-                     meas=meas, meas_hist=init_history(meas, params.vehicle, params.dt), station=station,
+                     meas_hist=init_history(meas, params.vehicle, params.dt), station=station,
                      psi_ref=psi_ref, prev_action=xp.zeros(self.action_size), time=z, energy=z, time_in_tolerance=z)
         return s, self._observe(s, params)
 
@@ -601,7 +602,7 @@ class ROVTask:
         dvl_s, v_m, v_v = dvl_step(s.dvl, xs[7:10], params.water_depth - xs[2], params.dvl, dt, n_dvl, u_dvl)
         v_m = v_m + velocity_bias(veh, xp)  # identified DVL bias (calibrated vehicles)
         mag_s, m_m, m_v = mag_step(s.mag, qs, params.mag, dt, n_mag, u_mag)
-        m = s.meas
+        m = s.meas_hist[0]  # the held measurements of the previous step
         meas = xp.concatenate([
             xp.where(p_v > 0.5, p_m, m[0:3]), xp.where(z_v > 0.5, z_m, m[3])[None],
             xp.where(v_v > 0.5, v_m, m[4:7]), xp.where(imu_v > 0.5, imu_m, m[7:13]),
@@ -627,7 +628,7 @@ class ROVTask:
                   - params.terminal_penalty * fail)
         new = ROVState(x=x, thruster=thr, current=cur, current_mean=s.current_mean,
                        v_c=v_c1 if params.current_on else xp.zeros(3), imu=imu_s, usbl=usbl_s, depth=depth_s,
-                       dvl=dvl_s, mag=mag_s, meas=meas, meas_hist=push_history(s.meas_hist, meas),
+                       dvl=dvl_s, mag=mag_s, meas_hist=push_history(s.meas_hist, meas),
                        station=s.station, psi_ref=s.psi_ref, prev_action=action * 1.0, time=s.time + dt,
                        energy=s.energy + power * dt,
                        time_in_tolerance=s.time_in_tolerance + dt * in_tol.astype(x.dtype))
@@ -777,7 +778,8 @@ class ROVStationKeepEnv(SixDofEnv):
             :class:`~sixdof.identify.calibrated.CalibratedROVParams`): its identified effects act in the env
             (thruster force dead band [N], per-thruster thrust factors; the constant current ``current_ned``
             added to the env's current, also with current=False; DVL bias on the DVL channels; ``sensor_delay``
-            [s] delays every measurement-derived observation, interpolated between steps; see :mod:`sixdof.dynamics.marine_effects`).
+            [s] delays every measurement-derived observation, interpolated between steps; see
+            :mod:`sixdof.dynamics.marine_effects`).
         randomize: domain randomisation {dotted path: relative half-range r}, each reset scales the value by
             U(1 - r, 1 + r) (per element for arrays), seeded. Useful paths: "vehicle.mass" (rigid-body mass;
             weight is "vehicle.W"), "vehicle.B" (buoyancy), "vehicle.added_mass", "vehicle.damping_linear",
