@@ -41,13 +41,9 @@ from sixdof.dynamics.disturbances.current import (
     CURRENT_NOISE_SIZE,
     CurrentParams,
     CurrentState,
-    current_init,
-    current_step,
-    current_velocity,
 )
 from sixdof.dynamics.marine_effects import (
     auv_control_effects,
-    current_offset,
     has_marine_effects,
     init_history,
     push_history,
@@ -71,6 +67,7 @@ from sixdof.dynamics.sensors.position import (
 )
 from sixdof.envs.common import Samples, wrap_angle
 from sixdof.envs.core import NoiseSizes, StepResult
+from sixdof.envs.marine_current import episode_current_reset, episode_current_step
 from sixdof.envs.shell import SixDofEnv, SixDofVectorEnv
 
 Array = Any
@@ -499,12 +496,6 @@ class AUVTask:
         ])
 
     @staticmethod
-    def _current_ned(c: Array) -> Array:
-        xp = namespace(c)
-        V, a, b = c[0], c[1], c[2]
-        return xp.stack([V * xp.cos(a) * xp.cos(b), V * xp.sin(b), V * xp.sin(a) * xp.cos(b)])
-
-    @staticmethod
     def _waypoint_refs(p: Array, waypoints: Array, wp_index: Array) -> tuple[Array, Array, Array]:
         """(previous point, active waypoint, bearing from p to it [rad]) for the active index."""
         xp = namespace(p, waypoints)
@@ -558,18 +549,13 @@ class AUVTask:
         waypoints = xp.stack(pts)
         # attitude, velocity (water-relative cruise), current
         q0 = euler_to_quat(0.0 * psi0, params.start_pitch * sym[8], psi0)
-        cp = params.current
         V_mean = params.current_speed_min + (params.current_speed_max - params.current_speed_min) * u[9]
         if mode == "heading":
             side = xp.where(u[11] < 0.5, -1.0, 1.0)
             beta_mean = psi0 + side * 0.5 * math.pi + params.cross_current_spread * sym[10]
         else:
             beta_mean = math.pi * sym[10]
-        sd_V = cp.speed_sigma / xp.sqrt(2.0 * xp.maximum(cp.speed_mu, 1e-12))
-        sd_b = cp.beta_sigma / xp.sqrt(2.0 * xp.maximum(cp.beta_mu, 1e-12))
-        c0 = xp.stack([xp.abs(V_mean + sd_V * n_cur[0]), 0.0 * n_cur[1] + cp.alpha_mean, beta_mean + sd_b * n_cur[2]])
-        cur_s = current_init(params.current, c0)
-        v_c = (self._current_ned(cur_s.x) if params.current_on else xp.zeros(3)) + current_offset(params.vehicle, xp)
+        cur_s, v_c = episode_current_reset(params, V_mean, beta_mean, n_cur)
         R = quat_to_rotmat(q0)
         nu0 = xp.concatenate([xp.stack([params.cruise_speed + 0.0 * z0, 0.0 * z0, 0.0 * z0]) + R.T @ v_c, xp.zeros(3)])
         x0 = xp.concatenate([start, q0, nu0])
@@ -610,14 +596,7 @@ class AUVTask:
         veh = params.vehicle
         cmd = self.command(action, params)
         # current over this step: Gauss-Markov about the episode mean, linear in time between samples
-        if params.current_on:
-            cp = dataclasses.replace(params.current, speed_mean=s.current_mean[0], beta_mean=s.current_mean[1])
-            cur = current_step(s.current, cp, dt, n_cur)
-            v_c1, a_c = current_velocity(cur, cp)
-        else:
-            cur, v_c1, a_c = s.current, xp.zeros(3), xp.zeros(3)
-        v_c1 = v_c1 + current_offset(veh, xp)  # identified constant current (calibrated vehicles)
-        v_c0 = v_c1 - a_c * dt
+        cur, v_c0, v_c1, a_c = episode_current_step(s.current, s.current_mean, params, n_cur)
         effects = has_marine_effects(veh)
 
         def substep(j, carry):

@@ -36,12 +36,8 @@ from sixdof.dynamics.disturbances.current import (
     CURRENT_NOISE_SIZE,
     CurrentParams,
     CurrentState,
-    current_init,
-    current_step,
-    current_velocity,
 )
 from sixdof.dynamics.marine_effects import (
-    current_offset,
     has_marine_effects,
     init_history,
     push_history,
@@ -88,6 +84,7 @@ from sixdof.dynamics.sensors.position import (
 )
 from sixdof.envs.common import Samples, tracking_reward, wrap_angle
 from sixdof.envs.core import NoiseSizes, StepResult
+from sixdof.envs.marine_current import episode_current_reset, episode_current_step
 from sixdof.envs.shell import SixDofEnv, SixDofVectorEnv
 
 Array = Any
@@ -515,14 +512,9 @@ class ROVTask:
         nu0 = xp.concatenate([params.start_speed * sym[7:10], params.start_rate * sym[10:13]])
         x0 = xp.concatenate([p0, q0, nu0])
         # current: episode mean, initial value from the stationary law of the Gauss-Markov variations
-        cp = params.current
         V_mean = params.current_speed_min + (params.current_speed_max - params.current_speed_min) * u_cur[0]
         beta_mean = math.pi * (2.0 * u_cur[1] - 1.0)
-        sd_V = cp.speed_sigma / xp.sqrt(2.0 * xp.maximum(cp.speed_mu, 1e-12))
-        sd_b = cp.beta_sigma / xp.sqrt(2.0 * xp.maximum(cp.beta_mu, 1e-12))
-        c0 = xp.stack([xp.abs(V_mean + sd_V * n_cur[0]), 0.0 * n_cur[1] + cp.alpha_mean, beta_mean + sd_b * n_cur[2]])
-        cur_s = current_init(params.current, c0)
-        v_c = (self._current_ned(cur_s.x) if params.current_on else xp.zeros(3)) + current_offset(params.vehicle, xp)
+        cur_s, v_c = episode_current_reset(params, V_mean, beta_mean, n_cur)
         # first measurements: the sensors' steady values at rest (noise-free), held until the first samples
         R = quat_to_rotmat(q0)
         f0 = -R.T @ xp.asarray([0.0, 0.0, marine.GRAVITY])
@@ -535,12 +527,6 @@ class ROVTask:
                      meas_hist=init_history(meas, params.vehicle, params.dt), station=station,
                      psi_ref=psi_ref, prev_action=xp.zeros(self.action_size), time=z, energy=z, time_in_tolerance=z)
         return s, self._observe(s, params)
-
-    @staticmethod
-    def _current_ned(c: Array) -> Array:
-        xp = namespace(c)
-        V, a, b = c[0], c[1], c[2]
-        return xp.stack([V * xp.cos(a) * xp.cos(b), V * xp.sin(b), V * xp.sin(a) * xp.cos(b)])
 
     def step(self, s: ROVState, action: Array, params: ROVTaskParams, normal: Array, uniform: Array) -> StepResult:
         # a diverging state overflows in numpy; the shell detects it (diverged) and keeps the last valid state
@@ -565,14 +551,7 @@ class ROVTask:
         veh = params.vehicle
         f_cmd = self.thrust_command(action, params)
         # current over this step: Gauss-Markov about the episode mean, linear in time between samples
-        if params.current_on:
-            cp = dataclasses.replace(params.current, speed_mean=s.current_mean[0], beta_mean=s.current_mean[1])
-            cur = current_step(s.current, cp, dt, n_cur)
-            v_c1, a_c = current_velocity(cur, cp)
-        else:
-            cur, v_c1, a_c = s.current, xp.zeros(3), xp.zeros(3)
-        v_c1 = v_c1 + current_offset(veh, xp)  # identified constant current (calibrated vehicles)
-        v_c0 = v_c1 - a_c * dt
+        cur, v_c0, v_c1, a_c = episode_current_step(s.current, s.current_mean, params, n_cur)
         consts = _consts(veh, xp)
         t_min, t_max = xp.asarray(veh.thrust_min), xp.asarray(veh.thrust_max)
         effects = has_marine_effects(veh)
