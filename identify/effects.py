@@ -1080,9 +1080,7 @@ def marine_log_data(log: Any, vehicle: str, *, rate: float | None = None, fc: fl
     if np.any(qn < 0.5) or not np.all(np.isfinite(X)):
         raise UnusableDataError(src, "attitude quaternion (qw, qx, qy, qz) is not a unit quaternion")
     X[:, 3:7] /= qn[:, None]
-    U = np.stack([ds[n] for n, _ in ctrls], axis=1)
-    if vehicle == "auv":
-        U[:, 2] = U[:, 2] * 60.0 / (2.0 * math.pi)  # converted to rad/s above; the model takes rpm
+    U = np.stack([ds[n] for n, _ in ctrls], axis=1)  # in the units of marine_control_columns (AUV shaft: rpm)
     dt = float(ds.t[1] - ds.t[0])
     md = marine_data(X, U, dt, vehicle, fc=fc, source=src, guard=guard)
     md.meta["prepare"] = ds.report

@@ -128,7 +128,10 @@ def uniform_grid(t0: float, t1: float, rate: float) -> np.ndarray:
 
 
 def _zoh(ts: np.ndarray, vs: np.ndarray, grid: np.ndarray) -> np.ndarray:
-    idx = np.searchsorted(ts, grid, side="right") - 1
+    # a grid point within rounding (1e-6 of the median interval) of a sample time takes that sample, so a
+    # grid that equals the sample times (e.g. after a CSV round trip) reproduces the samples exactly
+    tol = 1e-6 * float(np.median(np.diff(ts))) if ts.size > 1 else 0.0
+    idx = np.searchsorted(ts, grid + tol, side="right") - 1
     return vs[np.clip(idx, 0, ts.size - 1)]
 
 

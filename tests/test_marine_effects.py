@@ -267,3 +267,23 @@ def test_marine_csv_logs_run_through_the_cli(tmp_path, capsys):
                str(tmp_path / "out2"), "--no-plots", "--quiet"])
     assert rc == 2
     assert "thrust3" in capsys.readouterr().err
+
+
+def test_auv_marine_log_round_trip_keeps_units(tmp_path):
+    """AUV controls survive CSV in any convertible unit: a propeller column in rad/s reads back in rpm."""
+    from sixdof.identify.csvlog import write_csv_log
+    from sixdof.identify.effects import marine_log, marine_log_data
+    from sixdof.identify.logs import Signal, load_log
+    from sixdof.identify.synthetic import simulate_marine
+
+    md = simulate_marine("auv", {}, seed=0, duration=10.0)
+    X, U = md.inputs["x"], md.inputs["u"]
+    log = marine_log(X, U, 1.0 / md.fs, "auv")
+    back = marine_log_data(load_log(write_csv_log(log, tmp_path / "auv.csv")), "auv")
+    assert np.allclose(back.inputs["u"], U) and np.allclose(back.inputs["x"], X)
+    t = log.signals["propeller"].t
+    log.signals["propeller"] = Signal("propeller", t, U[:, 2] * 2 * np.pi / 60, "rad/s")
+    back2 = marine_log_data(log, "auv")
+    assert np.allclose(back2.inputs["u"][:, 2], U[:, 2])
+    with pytest.raises(ValueError, match="must be"):
+        marine_log(X, U[:, :2], 0.02, "auv")
