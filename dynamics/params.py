@@ -179,6 +179,8 @@ def to_dict(obj: Any) -> dict[str, Any]:
         v = getattr(obj, f.name)
         if dataclasses.is_dataclass(v):
             out[f.name] = to_dict(v)
+        elif isinstance(v, dict):  # e.g. the effects mapping (name -> array)
+            out[f.name] = {k: (np.asarray(a).tolist() if np.ndim(a) else float(np.asarray(a))) for k, a in v.items()}
         elif isinstance(v, np.ndarray) or hasattr(v, "__array__"):
             a = np.asarray(v)
             out[f.name] = a.tolist() if a.ndim else a.item()

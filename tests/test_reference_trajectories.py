@@ -1,0 +1,100 @@
+"""Pinned env trajectories: the refactored envs reproduce the trajectories saved from main 90fd971.
+
+``tests/data/reference_trajectories.npz`` was written by ``python tests/test_reference_trajectories.py --write``
+on main 90fd971 (before the one-model refactor and the speed work), float64, numpy and JAX backends. Each
+rollout flies the env's tuned PID with seeded action perturbations for 1000 steps (new episodes reset with
+seed + episode number) and records the privileged state ``info["state"]``, the observation and the reward;
+every 5th step is stored. The test replays the same rollouts and requires agreement to 1e-9 (relative to
+the signal's scale).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("JAX_ENABLE_X64", "1")
+
+DATA = Path(__file__).resolve().parent / "data" / "reference_trajectories.npz"
+STEPS = 1000
+EVERY = 5
+CASES = [  # (env id, backend, seed)
+    ("QuadHover-v0", "numpy", 0),
+    ("QuadWaypoint-v0", "numpy", 1),
+    ("QuadTrack-v0", "numpy", 2),
+    ("AUVDepth-v0", "numpy", 3),
+    ("AUVHeading-v0", "numpy", 4),
+    ("AUVWaypoint-v0", "numpy", 5),
+    ("ROVStationKeep-v0", "numpy", 6),
+    ("QuadHover-v0", "jax", 7),
+    ("ROVStationKeep-v0", "jax", 8),
+    ("AUVDepth-v0", "jax", 9),
+]
+
+
+def rollout(env_id: str, backend: str, seed: int, steps: int = STEPS) -> dict[str, np.ndarray]:
+    import gymnasium as gym
+
+    import sixdof  # noqa: F401
+    from sixdof.baselines import make_pid
+
+    env = gym.make(env_id, backend=backend, disable_env_checker=True)
+    agent = make_pid(env)
+    rng = np.random.default_rng(seed)
+    episode = 0
+    obs, info = env.reset(seed=seed)
+    agent.reset()
+    states, observations, rewards = [], [], []
+    for k in range(steps):
+        a = np.clip(np.asarray(agent.act(obs), dtype=np.float64) + 0.1 * rng.uniform(-1, 1, env.action_space.shape),
+                    -1.0, 1.0).astype(np.float32)
+        obs, r, term, trunc, info = env.step(a)
+        if k % EVERY == 0:
+            states.append(np.asarray(info["state"], dtype=np.float64))
+            observations.append(np.asarray(obs, dtype=np.float64))
+        rewards.append(float(r))
+        if term or trunc:
+            episode += 1
+            obs, info = env.reset(seed=seed + 1000 * episode)
+            agent.reset()
+    env.close()
+    return {"state": np.stack(states), "obs": np.stack(observations), "reward": np.asarray(rewards)}
+
+
+def _key(env_id: str, backend: str) -> str:
+    return f"{env_id}|{backend}"
+
+
+@pytest.mark.parametrize("env_id,backend,seed", CASES, ids=[_key(c[0], c[1]) for c in CASES])
+def test_trajectory_matches_reference(env_id: str, backend: str, seed: int) -> None:
+    if backend == "jax":
+        pytest.importorskip("jax")
+    ref = np.load(DATA)
+    got = rollout(env_id, backend, seed)
+    for name in ("state", "obs", "reward"):
+        want = ref[f"{_key(env_id, backend)}|{name}"]
+        assert got[name].shape == want.shape, name
+        scale = np.maximum(np.max(np.abs(want), axis=0), 1e-3)
+        err = np.max(np.abs(got[name] - want) / scale)
+        assert err < 1e-9, f"{env_id} ({backend}) {name}: max relative deviation {err:.3g}"
+
+
+if __name__ == "__main__":  # regenerate (only on purpose: the file pins the physics)
+    if "--write" not in sys.argv:
+        raise SystemExit("usage: python tests/test_reference_trajectories.py --write")
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    out = {}
+    for env_id, backend, seed in CASES:
+        ro = rollout(env_id, backend, seed)
+        for name, v in ro.items():
+            out[f"{_key(env_id, backend)}|{name}"] = v
+        print(env_id, backend, {k: v.shape for k, v in ro.items()}, flush=True)
+    DATA.parent.mkdir(exist_ok=True)
+    np.savez_compressed(DATA, **out)
+    print("wrote", DATA)
