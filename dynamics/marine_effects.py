@@ -1,7 +1,7 @@
 """Identified marine effects as pure functions of explicit parameters (numpy or JAX, from the arguments).
 
 One definition serves the three places an effect must mean the same thing: the grey-box
-:class:`~sixdof.identify.effects.MarineModel` that identifies it, the synthetic log generator
+:class:`~sixdof.identify.marine_model.MarineModel` that identifies it, the synthetic log generator
 (:mod:`sixdof.identify.synthetic`) that plants it, and the AUV/ROV envs that simulate a calibrated vehicle
 (:class:`~sixdof.identify.calibrated.CalibratedAUVParams` / ``CalibratedROVParams``, which carry the fields
 below). Frames: NED world, FRD body.

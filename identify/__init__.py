@@ -56,10 +56,12 @@ __all__ = [
 ]
 
 # --- calibration loop (effects, fit, residual analysis, selection loop, reports, calibrated parameters)
-from sixdof.identify.effects import (  # noqa: E402
-    Effect, GreyBoxModel, MarineModel, ModelData, ParamSpec, QuadModel, UnusableDataError, concat_data,
-    crazyflie_data, marine_data, marine_log, marine_log_data, px4_data, px4_model,
-)
+from sixdof.identify.model_data import Effect, ModelData, ParamSpec, UnusableDataError, concat_data  # noqa: E402
+from sixdof.identify.greybox import GreyBoxModel  # noqa: E402
+from sixdof.identify.marine_model import MarineModel  # noqa: E402
+from sixdof.identify.quad_model import QuadModel  # noqa: E402
+from sixdof.identify.quad_logs import crazyflie_data, px4_data, px4_model  # noqa: E402
+from sixdof.identify.marine_logs import marine_data, marine_log, marine_log_data  # noqa: E402
 from sixdof.identify.fit import FitResult, fit  # noqa: E402
 from sixdof.identify.residuals import analyze_residuals, error_metrics  # noqa: E402
 from sixdof.identify.loop import LoopConfig, LoopResult, run_loop  # noqa: E402

@@ -16,9 +16,9 @@ ones are still processed), when no baseline log is usable, or on bad arguments.
 
 Vehicles: ``crazyflie`` (CrazyPAD / Bitcraze uSD motor logs), ``px4`` (ULog multirotor), ``auv`` (REMUS 100)
 and ``rov`` (BlueROV2 Heavy) from CSV/Parquet logs in the project schema with the columns of
-:data:`sixdof.identify.effects.MARINE_STATE_COLUMNS` (13-state, NED/FRD) and
-:func:`sixdof.identify.effects.marine_control_columns` (write them with
-:func:`sixdof.identify.effects.marine_log` + :func:`sixdof.identify.csvlog.write_csv_log`).
+:data:`sixdof.identify.marine_logs.MARINE_STATE_COLUMNS` (13-state, NED/FRD) and
+:func:`sixdof.identify.marine_logs.marine_control_columns` (write them with
+:func:`sixdof.identify.marine_logs.marine_log` + :func:`sixdof.identify.csvlog.write_csv_log`).
 """
 
 from __future__ import annotations
@@ -113,14 +113,14 @@ def split_logs(argv: list[str]) -> tuple[list[str], list[str], list[str]]:
 
 def _prepare(vehicle: str, path: str, progress: _Progress):
     """(ModelData, model or None) for one log, or raise ValueError with a one-line reason."""
-    from sixdof.identify.effects import crazyflie_data, px4_data, px4_model
+    from sixdof.identify.quad_logs import crazyflie_data, px4_data, px4_model
     from sixdof.identify.logs import load_log
 
     log = load_log(path)
     if vehicle == "crazyflie":
         return crazyflie_data(log), None
     if vehicle in ("auv", "rov"):
-        from sixdof.identify.effects import marine_log_data
+        from sixdof.identify.marine_logs import marine_log_data
 
         return marine_log_data(log, vehicle), None
     model = px4_model(log)

@@ -41,7 +41,10 @@ import numpy as np
 from sixdof.dynamics import quadcopter as qd
 from sixdof.dynamics.marine_effects import SENSOR_DELAY_MAX
 from sixdof.dynamics.params import array_field, params_dataclass, require_nonnegative, require_positive, static_field
-from sixdof.identify.effects import CF_PWM_TO_RPM, CF_ROTOR_RADIUS, GreyBoxModel, MarineModel, ModelData, QuadModel
+from sixdof.identify.quad_model import CF_PWM_TO_RPM, CF_ROTOR_RADIUS, QuadModel
+from sixdof.identify.greybox import GreyBoxModel
+from sixdof.identify.marine_model import MarineModel
+from sixdof.identify.model_data import ModelData
 
 __all__ = [
     "Calibration",
@@ -280,7 +283,7 @@ def calibrate(model: GreyBoxModel, parts: Sequence[ModelData], config: Any = Non
     For a quad with battery voltage the battery-effect reference ``v_ref`` is set to the mean airborne
     voltage of the baseline (so beta describes the dependence, not the level that mass already covers).
     """
-    from sixdof.identify.effects import concat_data
+    from sixdof.identify.model_data import concat_data
     from sixdof.identify.loop import LoopConfig, effect_spread, run_loop
 
     cfg = config or LoopConfig()

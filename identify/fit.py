@@ -1,4 +1,4 @@
-"""Grey-box least-squares fit of a :class:`~sixdof.identify.effects.GreyBoxModel`'s free parameters.
+"""Grey-box least-squares fit of a :class:`~sixdof.identify.greybox.GreyBoxModel`'s free parameters.
 
 The cost is the channel-weighted mean squared prediction error of the low-pass filtered channels::
 
@@ -23,7 +23,8 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
-from sixdof.identify.effects import GreyBoxModel, ModelData
+from sixdof.identify.greybox import GreyBoxModel
+from sixdof.identify.model_data import ModelData
 
 __all__ = ["FitResult", "fit", "residuals", "channel_sigma", "weighted_cost", "effective_samples", "row_step"]
 

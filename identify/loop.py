@@ -33,7 +33,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from sixdof.identify.effects import Effect, GreyBoxModel, ModelData
+from sixdof.identify.model_data import Effect, ModelData
+from sixdof.identify.greybox import GreyBoxModel
 from sixdof.identify.fit import FitResult, channel_sigma, fit, residuals, row_step, weighted_cost
 from sixdof.identify.residuals import analyze_residuals, error_metrics
 

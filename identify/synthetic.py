@@ -7,10 +7,10 @@
   pwm.mN_pwm, pm.vbatMV, stateEstimate.x/y/z/vx/vy/vz/ax/ay/az/roll/yaw; pitch not logged), so the real-data
   path is exercised end to end.
 * :func:`simulate_marine` -- REMUS 100 AUV or BlueROV2 Heavy ROV under exciting controls, with one effect,
-  returning a :class:`~sixdof.identify.effects.ModelData` ready for the loop (measured state with noise).
+  returning a :class:`~sixdof.identify.model_data.ModelData` ready for the loop (measured state with noise).
 
 Effects are given as ``{parameter name: true value}`` in the layout of the matching model
-(:class:`~sixdof.identify.effects.QuadModel` / :class:`~sixdof.identify.effects.MarineModel`), e.g.
+(:class:`~sixdof.identify.quad_model.QuadModel` / :class:`~sixdof.identify.marine_model.MarineModel`), e.g.
 ``{"thrust_factor_3": 0.8}``, ``{"com_offset_x": 0.004, "com_offset_y": -0.003}``. The plant implements
 them physically (rotor speed scaled by sqrt(k), CoM torque -c x T, mass in QuadParams, drag forces in
 f_ext_world / body_drag, motor lag on thrust, ground effect on thrust, ...), not through the fitted model.
@@ -30,7 +30,8 @@ from typing import Any
 import numpy as np
 
 from sixdof.dynamics import quadcopter as qd
-from sixdof.identify.effects import CF_PWM_TO_RPM, CF_ROTOR_RADIUS, CF_V_REF, ModelData
+from sixdof.identify.quad_model import CF_PWM_TO_RPM, CF_ROTOR_RADIUS, CF_V_REF
+from sixdof.identify.model_data import ModelData
 from sixdof.identify.logs import FlightLog, Signal
 
 __all__ = [
@@ -288,7 +289,7 @@ def simulate_crazyflie(
     over the flight, 0.3 V sag at hover load. Logged at ``log_rate`` Hz (PWM = motor command, no firmware
     battery compensation), with one second on the ground (motors off) before and after.
     ``metadata["truth"]`` holds the true parameter values; the battery effect's reference voltage is
-    :data:`~sixdof.identify.effects.CF_V_REF` (3.7 V, about the mean airborne voltage of the default battery).
+    :data:`~sixdof.identify.quad_model.CF_V_REF` (3.7 V, about the mean airborne voltage of the default battery).
     """
     import jax.numpy as jnp
 
@@ -392,7 +393,7 @@ def simulate_marine(
     fc: float = 2.0,
 ) -> ModelData:
     """Simulate an open-loop excitation run of the AUV ("auv") or ROV ("rov") with the true ``effects`` and
-    return the :class:`ModelData` of :class:`~sixdof.identify.effects.MarineModel` (measured state + noise).
+    return the :class:`ModelData` of :class:`~sixdof.identify.marine_model.MarineModel` (measured state + noise).
 
     ROV: eight thruster forces, multisines (0.03-0.5 Hz) of +-25 N on the horizontal and +-20 N on the vertical
     thrusters around a heave/surge bias, plus a slow yaw; AUV: propeller 1000-1500 rpm, rudder and stern
@@ -408,7 +409,7 @@ def simulate_marine(
     from sixdof.dynamics import rov as _rov
     from sixdof.dynamics.marine_effects import auv_control_effects, rov_thrust_effects
     from sixdof.dynamics.rotations import euler_to_quat, quat_multiply, quat_normalize
-    from sixdof.identify.effects import MarineModel
+    from sixdof.identify.marine_model import MarineModel
 
     model = MarineModel(vehicle)
     tv = model.theta_dict(model.theta_from(effects or {}))
@@ -471,7 +472,7 @@ def simulate_marine(
     bias = np.array([tv["velocity_bias_u"], tv["velocity_bias_v"], tv["velocity_bias_w"]])
     Xm[:, 7:10] += 0.005 * z[:, 6:9] + bias
     Xm[:, 10:13] += 0.005 * z[:, 9:12]
-    from sixdof.identify.effects import marine_data
+    from sixdof.identify.marine_logs import marine_data
 
     md = marine_data(Xm, U, dt, vehicle, fc=fc, source=f"synthetic:{vehicle}:seed{seed}")
     md.meta["truth"] = tv
@@ -491,7 +492,9 @@ def confusion_study(vehicle: str = "quad", seeds: tuple[int, ...] = (0, 1, 2), *
     import time
     from pathlib import Path
 
-    from sixdof.identify.effects import MarineModel, QuadModel, crazyflie_data
+    from sixdof.identify.marine_model import MarineModel
+    from sixdof.identify.quad_model import QuadModel
+    from sixdof.identify.quad_logs import crazyflie_data
     from sixdof.identify.loop import run_loop
 
     model = QuadModel() if vehicle == "quad" else MarineModel(vehicle)
@@ -525,7 +528,7 @@ def confusion_study(vehicle: str = "quad", seeds: tuple[int, ...] = (0, 1, 2), *
     table = {t: {} for t in labels}
     for r in rows:
         table[r["true"]][r["first"]] = table[r["true"]].get(r["first"], 0) + 1
-    from sixdof.identify.effects import EQUIVALENT
+    from sixdof.identify.model_data import EQUIVALENT
 
     correct = sum(1 for r in rows if r["first"] == r["true"])
     equiv = sum(1 for r in rows if r["first"] == r["true"] or EQUIVALENT.get(r["true"]) == r["first"])
@@ -549,7 +552,7 @@ def confusion_study(vehicle: str = "quad", seeds: tuple[int, ...] = (0, 1, 2), *
 
 
 def _equiv_pairs():
-    from sixdof.identify.effects import EQUIVALENT
+    from sixdof.identify.model_data import EQUIVALENT
 
     return EQUIVALENT.items()
 

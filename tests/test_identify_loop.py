@@ -17,7 +17,10 @@ import os
 import numpy as np
 import pytest
 
-from sixdof.identify.effects import EQUIVALENT, MarineModel, QuadModel, crazyflie_data, lowpass
+from sixdof.identify.model_data import EQUIVALENT, lowpass
+from sixdof.identify.marine_model import MarineModel
+from sixdof.identify.quad_model import QuadModel
+from sixdof.identify.quad_logs import crazyflie_data
 from sixdof.identify.fit import fit, residuals
 from sixdof.identify.loop import LoopConfig, make_folds, run_loop, score_candidates
 from sixdof.identify.synthetic import QUAD_CASES, simulate_crazyflie, simulate_marine

@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sixdof.identify.effects import UnusableDataError, crazyflie_data, px4_data, px4_model
+from sixdof.identify.model_data import UnusableDataError
+from sixdof.identify.quad_logs import crazyflie_data, px4_data, px4_model
 from sixdof.identify.logs import load_log
 from sixdof.identify.loop import LoopConfig
 
@@ -34,7 +35,7 @@ def cp(data_dir) -> Path:
 @pytest.fixture(scope="module")
 def e9_calibration(cp):
     from sixdof.identify.calibrated import calibrate
-    from sixdof.identify.effects import QuadModel
+    from sixdof.identify.quad_model import QuadModel
 
     files = sorted((cp / "normal_flight").glob("E9_log0*.bin"))
     parts = [crazyflie_data(load_log(f)) for f in files]
@@ -133,7 +134,7 @@ def test_px4_log_runs_end_to_end(data_dir):
 
 
 def test_px4_without_battery_voltage_has_no_battery_candidate(data_dir):
-    from sixdof.identify.effects import px4_data
+    from sixdof.identify.quad_logs import px4_data
 
     f = data_dir / "px4" / "battery_brownout.ulg"
     if not f.is_file():
@@ -148,7 +149,7 @@ def test_px4_without_battery_voltage_has_no_battery_candidate(data_dir):
 @pytest.mark.skipif(not LONG, reason="full E8 calibration (7 flights); set SIXDOF_LONG_TESTS=1")
 def test_e8_full_calibration(cp):
     from sixdof.identify.calibrated import calibrate
-    from sixdof.identify.effects import QuadModel
+    from sixdof.identify.quad_model import QuadModel
 
     parts = [crazyflie_data(load_log(f)) for f in sorted((cp / "normal_flight").glob("E8_log0*.bin"))]
     cal, res = calibrate(QuadModel(), parts)

@@ -27,7 +27,8 @@ from sixdof.identify.calibrated import (
     model_config,
     save_calibration,
 )
-from sixdof.identify.effects import MarineModel, marine_data
+from sixdof.identify.marine_model import MarineModel
+from sixdof.identify.marine_logs import marine_data
 from sixdof.identify.loop import run_loop
 
 QUIET = dict(sensor_noise=False, sensor_timing=False, current=False)
@@ -238,7 +239,7 @@ def test_marine_csv_logs_run_through_the_cli(tmp_path, capsys):
     diagnose a run with thruster 5 at 0.6 thrust; a log lacking a thruster column is unusable (exit 2)."""
     from sixdof.identify.__main__ import main
     from sixdof.identify.csvlog import write_csv_log
-    from sixdof.identify.effects import marine_log, marine_log_data
+    from sixdof.identify.marine_logs import marine_log, marine_log_data
     from sixdof.identify.logs import load_log
     from sixdof.identify.synthetic import simulate_marine
 
@@ -272,7 +273,7 @@ def test_marine_csv_logs_run_through_the_cli(tmp_path, capsys):
 def test_auv_marine_log_round_trip_keeps_units(tmp_path):
     """AUV controls survive CSV in any convertible unit: a propeller column in rad/s reads back in rpm."""
     from sixdof.identify.csvlog import write_csv_log
-    from sixdof.identify.effects import marine_log, marine_log_data
+    from sixdof.identify.marine_logs import marine_log, marine_log_data
     from sixdof.identify.logs import Signal, load_log
     from sixdof.identify.synthetic import simulate_marine
 

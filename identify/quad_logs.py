@@ -1,0 +1,263 @@
+"""Multirotor logs -> :class:`~sixdof.identify.model_data.ModelData` of the quad model: Crazyflie motor
+logs (CrazyPAD layout or synthetic) and PX4 ULogs."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from sixdof.dynamics import quadcopter as qd
+from sixdof.identify.model_data import ModelData, UnusableDataError, guard_mask, runs
+from sixdof.identify.quad_model import CF_V_REF, QuadModel
+
+__all__ = ["crazyflie_data", "px4_model", "px4_data"]
+
+
+def crazyflie_data(
+    log: Any,
+    *,
+    params: qd.QuadParams | None = None,
+    fc: Any = (4.0, 2.0, 2.0, 2.0),
+    rate: float = 100.0,
+    h_min: float = 0.05,
+    idle: float = 0.1,
+    trim: float = 0.3,
+    min_duration: float = 1.0,
+    guard: float = 0.25,
+) -> ModelData:
+    """:class:`ModelData` of :class:`QuadModel` from a Crazyflie motor log (CrazyPAD layout) or a synthetic one.
+
+    Inputs: ``cmd`` (N, 4) PWM (``pwm.mN_pwm``, else ``motor.mN``), ``vbat`` [V], ``vz`` [m/s, up], ``h`` height
+    above the ground the run took off from [m]. Airborne segments: every motor above ``idle`` x 65535 and
+    h > ``h_min``, ``trim`` s cut from each end, at least ``min_duration`` s. Measured channels (raw; the fit
+    low-pass filters them at ``fc`` Hz, per channel: 4 Hz for the thrust, 2 Hz for the commanded pattern,
+    below which the attitude loop's dynamic torques J omega_dot stay under ~0.1 mm of thrust-centre shift for
+    the degree-level attitude motion of these flights, so the unlogged pitch rate does not matter, and above
+    the 0.63 Hz of a 63 cm pendulum): f_thrust = |dv/dt + g e_z| and the commanded
+    thrust centre / yaw arm of :meth:`QuadModel.measured_channels`. Raises :class:`UnusableDataError` (one-line reason) when the log lacks what the
+    model needs (e.g. controller-type records misfiled as a motor log) or has no airborne segment.
+    """
+    from sixdof.identify.prepare import find_intervals, prepare
+
+    p = params if params is not None else qd.crazyflie()
+    src = getattr(log, "source", None)
+    names = set(log.names())
+    cmd_names = [f"pwm.m{i}_pwm" for i in range(1, 5)]
+    cmd_kind = "pwm"
+    if not all(n in names for n in cmd_names):
+        cmd_names = [f"motor.m{i}" for i in range(1, 5)]
+        cmd_kind = "motor"
+    need = cmd_names + ["stateEstimate.z", "stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz"]
+    miss = [n for n in need if n not in names]
+    if miss:
+        kind = log.metadata.get("kind")
+        what = f"its records are {kind}-type" if kind and kind != "motor" else "it is not a motor log"
+        raise UnusableDataError(src, f"unusable for the motor model: {what}; missing {', '.join(miss)}")
+    opt = [n for n in ("pm.vbat", "stateEstimate.roll", "stateEstimate.yaw") if n in names]
+    if "pm.vbat" not in names and "pm.vbatMV" in names:
+        opt.append("pm.vbatMV")
+    chans = need + opt
+    ds = prepare(log, chans, rate=rate, methods={n: ("zoh" if n in cmd_names else "linear") for n in chans},
+                 min_duration=0.0)
+    t = ds.t
+    dt = 1.0 / rate
+    cmd = np.stack([ds[n] for n in cmd_names], axis=1)
+    z = ds["stateEstimate.z"]
+    on = np.all(cmd > idle * 65535.0, axis=1) & ds.valid
+    h = np.full(t.shape, -1.0)
+    for a, b in runs(on):
+        j0 = max(a - 3, 0)
+        zg = float(np.median(z[j0:a + 1]))
+        h[a:b] = z[a:b] - zg
+    air = on & (h > h_min)
+    kept, dropped = find_intervals(t, air, min_duration=min_duration, trim=trim)
+    if not kept:
+        raise UnusableDataError(src, f"no airborne segment (all motors > {idle:g} of full scale and height > "
+                                     f"{h_min:g} m for >= {min_duration:g} s)")
+    g = float(p.gravity)
+    has_yaw = "stateEstimate.yaw" in ds
+    in_keys = ("cmd", "vbat", "vz", "h") + (("v_body",) if has_yaw else ())
+    parts_y, parts_in, segs, srcs, ts = [], {k: [] for k in in_keys}, [], [], []
+    regs: dict[str, list] = {}
+    off = 0
+    has_v = "pm.vbat" in ds or "pm.vbatMV" in ds
+    for a, b in kept:
+        i0 = int(np.searchsorted(t, a - 1e-9))
+        i1 = int(np.searchsorted(t, b + 1e-9))
+        sl = slice(i0, i1)
+        v = np.stack([ds["stateEstimate.vx"][sl], ds["stateEstimate.vy"][sl], ds["stateEstimate.vz"][sl]], axis=1)
+        acc = np.gradient(v, dt, axis=0)
+        f = np.sqrt(acc[:, 0] ** 2 + acc[:, 1] ** 2 + (acc[:, 2] + g) ** 2)
+        pat = QuadModel(p).measured_channels(cmd[sl])
+        parts_y.append(np.concatenate([f[:, None], pat], axis=1))
+        parts_in["cmd"].append(cmd[sl])
+        if "pm.vbat" in ds:
+            parts_in["vbat"].append(ds["pm.vbat"][sl])
+        elif "pm.vbatMV" in ds:
+            parts_in["vbat"].append(ds["pm.vbatMV"][sl] / 1000.0)
+        else:
+            parts_in["vbat"].append(np.full(i1 - i0, CF_V_REF))
+        parts_in["vz"].append(v[:, 2])
+        parts_in["h"].append(h[sl])
+        if has_yaw:  # world ENU -> body FLU horizontal velocity (tilt of a few degrees neglected)
+            psi = np.deg2rad(ds["stateEstimate.yaw"][sl])
+            c_, s_ = np.cos(psi), np.sin(psi)
+            parts_in["v_body"].append(np.stack([c_ * v[:, 0] + s_ * v[:, 1], -s_ * v[:, 0] + c_ * v[:, 1]], axis=1))
+        for j in range(4):
+            regs.setdefault(f"cmd_m{j + 1}", []).append(cmd[sl, j])
+        regs.setdefault("vbat", []).append(parts_in["vbat"][-1])
+        regs.setdefault("vx", []).append(v[:, 0])
+        regs.setdefault("vy", []).append(v[:, 1])
+        regs.setdefault("vz", []).append(v[:, 2])
+        regs.setdefault("height", []).append(h[sl])
+        n = i1 - i0
+        segs.append((off, off + n))
+        off += n
+        ts.append(t[sl])
+        srcs.append({"file": src, "t0": float(t[i0]), "t1": float(t[i1 - 1]), "duration_s": float(n * dt)})
+    meta = {"model": "crazyflie", "command_signal": cmd_kind, "warnings": list(getattr(log, "warnings", [])),
+            "drone": log.metadata.get("drone"), "condition": log.metadata.get("condition"), "has_vbat": has_v,
+            "segments_dropped": dropped, "rate_hz": rate, "source": src,
+            "has_h": True, "has_vz": True}
+    if not has_yaw:
+        meta["warnings"].append("stateEstimate.yaw not logged: rotor_drag_moment is not a candidate")
+    if not has_v:
+        meta["warnings"].append("battery voltage not logged: battery_thrust is not a candidate")
+    if cmd_kind == "motor":
+        meta["warnings"].append("pwm.mN_pwm not logged: using motor.mN (after any firmware battery compensation)")
+    units = QuadModel(p).units
+    meta["guard_s"] = guard
+    return ModelData(np.concatenate(parts_y), {k: np.concatenate(v) for k, v in parts_in.items()}, segs, rate, fc,
+                     QuadModel(p).channels, units, np.concatenate(ts),
+                     {k: np.concatenate(v) for k, v in regs.items()}, srcs, None, meta,
+                     guard_mask(off, segs, int(round(guard * rate))))
+
+
+
+def px4_model(log: Any) -> QuadModel:
+    """:class:`QuadModel` of a PX4 multirotor from its ULog parameters: rotor geometry CA_ROTORi_PX/PY [m,
+    FRD], yaw moment coefficients CA_ROTORi_KM (PX4's sign convention), nominal hover thrust MPC_THR_HOVER,
+    thrust-linear ``actuator_motors`` (PX4 >= 1.13 maps thrust to the output with THR_MDL_FAC after the
+    allocation). Motor numbers 1..n are CA_ROTOR0..n-1 (PX4's motor 1..n)."""
+    prm = log.metadata.get("parameters", {}) or {}
+    src = getattr(log, "source", None)
+    n = int(prm.get("CA_ROTOR_COUNT", 0) or 0)
+    if n < 3:
+        raise UnusableDataError(src, f"CA_ROTOR_COUNT = {n}: not a multirotor with control-allocation geometry")
+    try:
+        xy = np.array([[float(prm[f"CA_ROTOR{i}_PX"]), float(prm[f"CA_ROTOR{i}_PY"])] for i in range(n)])
+        km = np.array([float(prm[f"CA_ROTOR{i}_KM"]) for i in range(n)])
+    except KeyError as exc:
+        raise UnusableDataError(src, f"rotor geometry parameter {exc.args[0]} missing") from None
+    hover = float(prm.get("MPC_THR_HOVER", 0.5) or 0.5)
+    p = qd.iris()
+    name = f"px4-{log.metadata.get('sys_autostart', 'quad')}"
+    m = QuadModel(p, thrust_map="normalized", rotor_xy=xy, spin_km=km, body_frame="FRD", hover_thrust=hover,
+                  rotor_radius=0.12, name=name)
+    # the nominal hover thrust of a PX4 airframe is a tuning value: allow a wide mass / thrust ratio
+    i = m.index(["mass_change"])[0]
+    s = m.specs[i]
+    m.specs[i] = dataclasses.replace(s, lower=-0.9, upper=3.0, description="mass change as a fraction of the mass "
+                                     "implied by MPC_THR_HOVER (equivalently a thrust-scale error)")
+    return m
+
+
+def px4_data(log: Any, *, model: QuadModel | None = None, fc: Any = (2.0, 1.0, 1.0, 1.0), rate: float = 10.0,
+             h_min: float = 0.3, trim: float = 1.0, min_duration: float = 3.0, guard: float = 0.5) -> ModelData:
+    """:class:`ModelData` of :class:`QuadModel` (normalized thrust map, FRD) from a PX4 ULog FlightLog.
+
+    Grid: ``rate`` Hz (the ``actuator_motors`` rate). ``cmd``: actuator_motors.control[i] (zero-order hold);
+    measured f_thrust: |specific force| from ``sensor_combined`` (200 Hz accelerometer vector averaged over
+    each grid interval, then its magnitude; rotation invariant); ``vz``: up velocity (-vehicle_local_position.vz); ``h``: height above the take-off
+    point; ``vbat``: battery_status.voltage_v (absent when the log says it was not measured). Airborne:
+    armed, not landed, all motors > 0.05, height > ``h_min``. Raises :class:`UnusableDataError`.
+    """
+    from sixdof.identify.prepare import find_intervals, resample
+
+    src = getattr(log, "source", None)
+    mdl = model or px4_model(log)
+    n = mdl.n_rotors
+    names = set(log.names())
+    cmd_names = [f"actuator_motors.control[{i}]" for i in range(n)]
+    need = cmd_names + ["vehicle_local_position.z", "vehicle_local_position.vz", "vehicle_status.armed"]
+    acc_names = [f"sensor_combined.accelerometer_m_s2[{i}]" for i in range(3)]
+    miss = [c for c in need + acc_names if c not in names]
+    if miss:
+        raise UnusableDataError(src, f"unusable for the multirotor model: missing {', '.join(miss)}")
+    has_v = "battery_status.voltage_v" in names
+    chans = need + (["battery_status.voltage_v"] if has_v else [])
+    opt = [c for c in ("vehicle_land_detected.landed",) if c in names]
+    meth = {c: "zoh" for c in cmd_names + ["vehicle_status.armed"] + opt}
+    vb_names = ["vehicle_local_position.vx", "vehicle_local_position.vy"] + [f"vehicle_attitude.q[{i}]" for i in range(4)]
+    has_vb = all(c in names for c in vb_names)
+    if has_vb:
+        chans = chans + vb_names
+    ds = resample(log, chans + opt, rate=rate, methods={c: meth.get(c, "linear") for c in chans + opt})
+    t = ds.t
+    acc = np.stack([log[c].values for c in acc_names], axis=1)
+    ta = log[acc_names[0]].t
+    # average the 200 Hz specific-force vector over each grid interval (anti-alias, and vibration averages out
+    # before the magnitude is taken), by cumulative sums
+    cs = np.concatenate([np.zeros((1, 3)), np.cumsum(acc, axis=0)])
+    lo = np.searchsorted(ta, t - 0.5 / rate)
+    hi = np.searchsorted(ta, t + 0.5 / rate)
+    cnt = np.maximum(hi - lo, 1)
+    f_meas = np.linalg.norm((cs[hi] - cs[lo]) / cnt[:, None], axis=1)
+    cmd = np.stack([ds[c] for c in cmd_names], axis=1)
+    z_up = -ds["vehicle_local_position.z"]
+    armed = ds["vehicle_status.armed"] > 0.5
+    landed = ds["vehicle_land_detected.landed"] > 0.5 if opt else np.zeros(t.shape, bool)
+    on = armed & np.all(cmd > 0.05, axis=1) & (hi - lo > 0) & ds.valid
+    h = np.full(t.shape, -1.0)
+    for a, b in runs(armed):
+        j0 = a
+        zg = float(np.median(z_up[j0:min(j0 + max(int(rate), 3), b)]))
+        h[a:b] = z_up[a:b] - zg
+    air = on & ~landed & (h > h_min)
+    kept, dropped = find_intervals(t, air, min_duration=min_duration, trim=trim)
+    if not kept:
+        raise UnusableDataError(src, f"no airborne segment (armed, not landed, motors > 0.05, height > {h_min:g} m, "
+                                     f">= {min_duration:g} s)")
+    ys, ins, segs, srcs, ts = [], {k: [] for k in ("cmd", "vbat", "vz", "h") + (("v_body",) if has_vb else ())}, [], [], []
+    regs: dict[str, list] = {}
+    off = 0
+    for a, b in kept:
+        i0 = int(np.searchsorted(t, a - 1e-9))
+        i1 = int(np.searchsorted(t, b + 1e-9))
+        sl = slice(i0, i1)
+        ys.append(np.concatenate([f_meas[sl, None], mdl.measured_channels(cmd[sl])], axis=1))
+        ins["cmd"].append(cmd[sl])
+        ins["vbat"].append(ds["battery_status.voltage_v"][sl] if has_v else np.full(i1 - i0, 1.0))
+        ins["vz"].append(-ds["vehicle_local_position.vz"][sl])
+        ins["h"].append(h[sl])
+        if has_vb:  # NED -> body FRD horizontal velocity through the yaw of vehicle_attitude.q (w, x, y, z)
+            qw, qx, qy, qz = (ds[f"vehicle_attitude.q[{i}]"][sl] for i in range(4))
+            psi = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+            vn, ve = ds["vehicle_local_position.vx"][sl], ds["vehicle_local_position.vy"][sl]
+            c_, s_ = np.cos(psi), np.sin(psi)
+            ins["v_body"].append(np.stack([c_ * vn + s_ * ve, -s_ * vn + c_ * ve], axis=1))
+        for j in range(n):
+            regs.setdefault(f"cmd_m{j + 1}", []).append(cmd[sl, j])
+        if has_v:
+            regs.setdefault("vbat", []).append(ins["vbat"][-1])
+        regs.setdefault("vz", []).append(ins["vz"][-1])
+        regs.setdefault("height", []).append(h[sl])
+        k = i1 - i0
+        segs.append((off, off + k))
+        off += k
+        ts.append(t[sl])
+        srcs.append({"file": src, "t0": float(t[i0]), "t1": float(t[i1 - 1]), "duration_s": float(k / rate)})
+    warns = list(getattr(log, "warnings", []))
+    if not has_v:
+        warns.append("battery voltage not measured: battery_thrust is not a candidate")
+    if not has_vb:
+        warns.append("horizontal velocity / attitude not logged: rotor_drag_moment is not a candidate")
+    meta = {"model": "px4", "warnings": warns, "has_vbat": has_v, "segments_dropped": dropped, "rate_hz": rate,
+            "source": src, "hover_thrust": mdl.hover_thrust, "sys_autostart": log.metadata.get("sys_autostart"),
+            "command_signal": "actuator_motors.control"}
+    return ModelData(np.concatenate(ys), {k: np.concatenate(v) for k, v in ins.items()}, segs, rate, fc,
+                     mdl.channels, dict(mdl.units), np.concatenate(ts), {k: np.concatenate(v) for k, v in regs.items()},
+                     srcs, None, meta, guard_mask(off, segs, int(round(guard * rate))))
+
