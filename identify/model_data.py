@@ -29,7 +29,14 @@ class UnusableDataError(ValueError):
 # ----------------------------------------------------------------------------------------------- specs
 @dataclass(frozen=True)
 class ParamSpec:
-    """One scalar parameter of the full vector: name, unit, neutral (nominal) value, bounds, typical scale."""
+    """One scalar parameter of the full vector: name, unit, neutral (nominal) value, bounds, typical scale.
+
+    ``path`` is where the value lives in the vehicle's dynamics parameters (a dotted path of
+    :func:`sixdof.dynamics.effects.get_path`, e.g. ``"mass"``, ``"effects.thrust_factor[2]"``); the vehicle
+    parameter is ``offset + factor * value`` (unit conversions such as PX4's weight-normalised forces, or a
+    sign between FRD and FLU). :func:`sixdof.identify.mapping.params_from_theta` is the one place that maps a
+    fitted vector into vehicle parameters.
+    """
 
     name: str
     unit: str
@@ -38,6 +45,9 @@ class ParamSpec:
     upper: float
     scale: float
     description: str = ""
+    path: str = ""
+    factor: float = 1.0
+    offset: float = 0.0
 
 
 @dataclass(frozen=True)
