@@ -18,7 +18,7 @@ never on tracers, so invalid parameter sets fail early with a message naming the
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, TypeVar
+from typing import TYPE_CHECKING, Any, Callable, TypeVar
 
 import numpy as np
 
@@ -65,6 +65,14 @@ def _any_tracer(obj: Any) -> bool:
     return any(is_tracer(getattr(obj, f.name)) for f in dataclasses.fields(obj))
 
 
+if TYPE_CHECKING:  # tell type checkers that the decorator makes a frozen dataclass (PEP 681)
+    from typing_extensions import dataclass_transform
+else:
+    def dataclass_transform(**_: Any) -> Callable[[T], T]:
+        return lambda f: f
+
+
+@dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field,))
 def params_dataclass(cls: type[T]) -> type[T]:
     """Make ``cls`` a frozen dataclass, register it as a JAX pytree and run ``validate`` on construction."""
     user_post_init: Callable | None = getattr(cls, "__post_init__", None)
