@@ -306,7 +306,7 @@ def _parse_logging_config_cached(path: str, _mtime: int) -> dict[str, Any]:
         }
     except ValueError as exc:
         raise ValueError(f"{path}: malformed logging config header: {exc}") from None
-    cur = None
+    cur: dict[str, Any] | None = None
     pending_numbers = 0
     for s in lines[4:]:
         if s.startswith("on:"):

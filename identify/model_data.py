@@ -154,9 +154,9 @@ class ModelData:
     t: np.ndarray
     regressors: dict[str, np.ndarray] = field(default_factory=dict)
     sources: list[dict] = field(default_factory=list)
-    groups: np.ndarray | None = None
+    groups: np.ndarray = None  # type: ignore[assignment]  # (N,) int; None -> zeros, set in __post_init__
     meta: dict[str, Any] = field(default_factory=dict)
-    use: np.ndarray | None = None
+    use: np.ndarray = None  # type: ignore[assignment]  # (N,) bool; None -> the segments, set in __post_init__
     _yf: np.ndarray | None = None
 
     def __post_init__(self) -> None:
@@ -188,20 +188,21 @@ class ModelData:
     def fc_of(self, j: int) -> float | None:
         """Low-pass cutoff of channel ``j`` [Hz] (None: unfiltered)."""
         if self.fc is None or np.isscalar(self.fc):
-            return self.fc
-        return self.fc[j]
+            return None if self.fc is None else float(self.fc)
+        f = self.fc[j]
+        return None if f is None else float(f)
 
     @property
     def fc_max(self) -> float | None:
         if self.fc is None or np.isscalar(self.fc):
-            return self.fc
+            return None if self.fc is None else float(self.fc)
         vals = [f for f in self.fc if f is not None]
         return max(vals) if len(vals) == len(self.fc) else None
 
     def filt(self, x: np.ndarray) -> np.ndarray:
         """Filter ``x`` (N, C, ...) channel by channel (time axis 0, channel axis 1)."""
         if self.fc is None or np.isscalar(self.fc):
-            return lowpass(x, self.segments, self.fs, self.fc)
+            return lowpass(x, self.segments, self.fs, self.fc_of(0))
         x = np.asarray(x, dtype=float)
         return np.stack([lowpass(x[:, j], self.segments, self.fs, self.fc[j]) for j in range(x.shape[1])], axis=1)
 
@@ -231,7 +232,14 @@ def concat_data(parts: Sequence[ModelData]) -> ModelData:
     unless a part already has several groups."""
     if len(parts) == 1:
         return parts[0]
-    ys, ins, segs, ts, regs, srcs, grps, uses = [], {}, [], [], {}, [], [], []
+    ys: list[np.ndarray] = []
+    ins: dict[str, list[np.ndarray]] = {}
+    regs: dict[str, list[np.ndarray]] = {}
+    segs: list[tuple[int, int]] = []
+    ts: list[np.ndarray] = []
+    srcs: list[dict] = []
+    grps: list[np.ndarray] = []
+    uses: list[np.ndarray] = []
     off = 0
     gofs = 0
     for p in parts:

@@ -58,7 +58,7 @@ class Dataset:
     units: dict[str, str]
     segments: list[Interval] = field(default_factory=list)
     report: dict[str, Any] = field(default_factory=dict)
-    valid: np.ndarray | None = None
+    valid: np.ndarray = None  # type: ignore[assignment]  # (N,) bool; None -> all True, set in __post_init__
     source: str | None = None
     vehicle: str | None = None
 
