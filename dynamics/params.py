@@ -92,7 +92,7 @@ def params_dataclass(cls: type[T]) -> type[T]:
             validate()
 
     cls.__post_init__ = __post_init__  # type: ignore[attr-defined]
-    dc = dataclasses.dataclass(frozen=True, eq=False)(cls)
+    dc: Any = dataclasses.dataclass(frozen=True, eq=False)(cls)
     if HAS_JAX:
         fields = dataclasses.fields(dc)
         data = tuple(f.name for f in fields if not f.metadata.get(_STATIC))
@@ -206,7 +206,8 @@ def from_dict(cls: type[T], data: dict[str, Any]) -> T:
     kwargs = {}
     hints = {f.name: f.type for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     for k, v in data.items():
-        default = names[k].default_factory() if names[k].default_factory is not dataclasses.MISSING else names[k].default  # type: ignore[misc]
+        fld = names[k]
+        default = fld.default_factory() if fld.default_factory is not dataclasses.MISSING else fld.default  # type: ignore[misc, operator]
         if dataclasses.is_dataclass(default) and isinstance(v, dict):
             kwargs[k] = from_dict(type(default), v)
         else:

@@ -80,7 +80,7 @@ class Renderer:
 
             plt.pause(0.001)
             return None
-        buf = np.asarray(self.fig.canvas.buffer_rgba())
+        buf = np.asarray(self.fig.canvas.buffer_rgba())  # type: ignore[attr-defined]  # Agg canvas
         return np.ascontiguousarray(buf[:, :, :3])
 
     def close(self) -> None:
@@ -88,4 +88,4 @@ class Renderer:
             import matplotlib.pyplot as plt
 
             plt.close(self.fig)
-        self.fig = None
+        self.fig = None  # type: ignore[assignment]

@@ -299,7 +299,7 @@ def run_loop(
     data: ModelData,
     *,
     theta0: np.ndarray | None = None,
-    free: Sequence[str] | None = None,
+    free: Sequence[str] | list[str] | None = None,
     config: LoopConfig | None = None,
 ) -> LoopResult:
     """Run the loop on ``data`` starting from ``theta0`` (default: the nominal model, all effects neutral).
@@ -312,7 +312,7 @@ def run_loop(
     t_start = time.perf_counter()
     theta = model.neutral() if theta0 is None else np.asarray(theta0, dtype=float).copy()
     theta_start = theta.copy()
-    free = list(model.nominal_free if free is None else free)
+    free = list(model.nominal_free if free is None else free)  # type: ignore[assignment]  # a list from here on
     folds, fold_kind = make_folds(data, cfg.folds)
     inseg = data.use
     sigma0 = channel_sigma(residuals(model, data, theta), inseg)

@@ -17,7 +17,7 @@ from sixdof.dynamics.rotations import quat_to_rotmat
 
 Array = Any
 S = TypeVar("S")
-P = TypeVar("P")
+P = TypeVar("P", contravariant=True)
 
 __all__ = [
     "StochasticDisturbance",
