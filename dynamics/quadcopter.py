@@ -23,12 +23,18 @@ IEEE Robotics & Automation Magazine 2012; drag after Förster 2015 and RotorS ``
                 -sigma c_body ⊙ |v_r| ⊙ v_r                                    (quadratic body drag)
     sigma     = rho(h) / rho0,   h = ground_altitude + p_z                     (ISA troposphere)
 
+Identifiable effects (``params.effects``, see :mod:`.quad_effects`): thrust-stage factors ``s_i`` (rotor
+thrust factor, battery voltage ``(V / v_ref)^beta``, ground effect) multiply ``w_i^2`` in the allocation, i.e.
+rotor i's thrust and drag torque; wrench-stage terms (CoM offset, linear drag, rotor drag moment, external
+force/torque) add to F_drag, f_ext_world and tau_ext_body. Absent effects compile away.
+
 sigma scales every aerodynamic term (thrust, rotor torque, both drag terms) because each is proportional to
 air density (momentum / blade-element theory: T = C_T rho n^2 D^4, Q = C_Q rho n^2 D^5); set
 ``isa_density=False`` for sigma = 1. The gyroscopic term uses the rotor angular momentum (spin s_i = +1 for a
 counter-clockwise rotor seen from above); the reaction torque of rotor *acceleration*
 (J_r sum s_i w_dot_i) is not modelled because w_dot is owned by the actuator model. Rotor drag acts at the CG
-(the rolling/flapping moment of the rotors is neglected).
+(the rolling/flapping moment of the rotors is the ``rotor_drag_moment`` effect). The angular acceleration solves J
+w_dot = tau with closed-form 3x3 LU factors computed once per call (no LAPACK call in the step).
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ import numpy as np
 
 from sixdof.dynamics.atmosphere import H_MIN, H_TROPOPAUSE, air_density, density_ratio
 from sixdof.dynamics.backend import check_array, is_tracer, namespace
+from sixdof.dynamics.effects import make_effects
 from sixdof.dynamics.integrators import integrate
 from sixdof.dynamics.mixer import (
     CRAZYFLIE_FIRMWARE_TORQUE_SIGNS,
@@ -52,6 +59,16 @@ from sixdof.dynamics.mixer import (
     mixer_matrix,
     rotor_positions,
     rotor_speeds_from_wrench,
+)
+from sixdof.dynamics.quad_effects import (
+    QUAD_EFFECTS,
+    WRENCH_STAGE,
+    _effect_wrench,
+    _thrust_scale,
+    effect_wrench,
+    has_stage,
+    rotor_thrust_scale,
+    rotor_thrusts,
 )
 from sixdof.dynamics.params import (
     array_field,
@@ -72,6 +89,15 @@ __all__ = [
     "QUAT",
     "OMEGA",
     "QuadParams",
+    "QUAD_EFFECTS",
+    "CF_PWM_TO_RPM",
+    "CF_ROTOR_RADIUS",
+    "CF_V_REF",
+    "crazyflie_pwm_to_speed",
+    "crazyflie_speed_to_pwm",
+    "rotor_thrust_scale",
+    "rotor_thrusts",
+    "effect_wrench",
     "crazyflie",
     "iris",
     "air_density",
@@ -129,7 +155,11 @@ _CF_K_T = 3.1582e-10 * _PER_RPM2  # N/(rad/s)^2 = 2.880e-8 [F15]
 # rpm-based C_D = 7.9379e-12 N m/rpm^2 would give 0.0251 m, i.e. C_Q/C_T ~ 0.55 for D = 46 mm, implausible
 # for a propeller (typically 0.05-0.15), so the thrust-ratio value is used.
 _CF_K_Q = 0.005964552 * _CF_K_T  # N m/(rad/s)^2 = 1.718e-10
-_CF_W_MAX = (0.2685 * 65535.0 + 4070.3) * _RAD_S_PER_RPM  # rad/s = 2269 (21666 rpm at full PWM) [F15]
+#: Crazyflie 2.0 motor map rpm = a PWM + b (PWM 0..65535), (a, b) [F15]; see crazyflie_pwm_to_speed.
+CF_PWM_TO_RPM = (0.2685, 4070.3)
+CF_ROTOR_RADIUS = 0.0225  # m, Crazyflie rotor radius [SIMCF]
+CF_V_REF = 3.7  # V, one LiPo cell at its nominal voltage: reference of the battery-thrust effect
+_CF_W_MAX = (CF_PWM_TO_RPM[0] * 65535.0 + CF_PWM_TO_RPM[1]) * _RAD_S_PER_RPM  # rad/s = 2269 (21666 rpm) [F15]
 _CF_J_R = (0.00075 / 12.0) * (4.0 * 0.0225**2 + 0.006**2)  # kg m^2 = 1.29e-7, rotor cuboid [SIMCF]
 
 
@@ -156,10 +186,14 @@ class QuadParams:
     layout: str = static_field("x")  # "x", "+" or "custom"
     rotor_order: tuple = static_field(("FR", "BR", "BL", "FL"))  # motor 1..4 positions (Crazyflie M1..M4)
     spin: tuple = static_field((1.0, -1.0, 1.0, -1.0))  # +1 CCW / -1 CW seen from above; CF: M1, M3 CCW
+    v_ref: float = CF_V_REF  # V, reference battery voltage of the nominal thrust map (battery_exponent effect)
+    rotor_radius: float = CF_ROTOR_RADIUS  # m, rotor radius R of the ground effect [SIMCF]
+    effects: dict = dataclasses.field(default_factory=dict)  # name -> array, see quad_effects.QUAD_EFFECTS
     isa_density: bool = static_field(True)  # scale aerodynamics by rho(h)/rho0 (False: sigma = 1)
     name: str = static_field("crazyflie")
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "effects", make_effects(QUAD_EFFECTS, self.effects))
         # JSON round trips (params.to_dict / from_dict) turn the static tuples into lists; keep them hashable.
         object.__setattr__(self, "rotor_order", tuple(self.rotor_order))
         try:
@@ -201,6 +235,13 @@ class QuadParams:
             raise ValueError(
                 f"parameter ground_altitude must lie in the ISA troposphere [{H_MIN:g}, {H_TROPOPAUSE:g}] m, got {h0:g}"
             )
+        require_positive("v_ref", self.v_ref, "V")
+        require_positive("rotor_radius", self.rotor_radius, "m")
+        QUAD_EFFECTS.check(self.effects)
+        for name in ("thrust_factor", "ground_effect_gain"):
+            value = self.effects.get(name)
+            if value is not None and not is_tracer(value) and type(value) is not object:
+                require_nonnegative(f"effects.{name}", value)
         check_layout(self.layout, self.rotor_order, self.spin, self.rotor_xy)
         A = np.asarray(allocation_matrix(self), dtype=np.float64)
         scaled = A / np.linalg.norm(A, axis=1, keepdims=True)  # row scaling: N vs N m
@@ -250,6 +291,8 @@ def iris(**overrides: Any) -> QuadParams:
         layout="custom",
         rotor_order=("FR", "BL", "FL", "BR"),  # informative only for layout "custom"
         spin=(1.0, 1.0, -1.0, -1.0),  # ccw, ccw, cw, cw [RS]
+        v_ref=11.1,  # V, 3S LiPo nominal (3 x 3.7 V)
+        rotor_radius=0.12,  # m, ground-effect rotor radius: 3DR Iris 10 x 4.7 in propellers (R = 0.127 m), rounded
         name="iris",
     )
     return dataclasses.replace(base, **overrides)
@@ -315,7 +358,8 @@ def hover_rotor_speed(params: QuadParams, altitude: Array = 0.0) -> Array:
 
 
 def rotor_wrench(w: Array, params: QuadParams, altitude: Array = 0.0) -> Array:
-    """``[T, tau_x, tau_y, tau_z]`` (N, N m, FLU) of rotor speeds ``w`` (4,) [rad/s] at ISA ``altitude`` [m MSL]."""
+    """Nominal ``[T, tau_x, tau_y, tau_z]`` (N, N m, FLU) of rotor speeds ``w`` (4,) [rad/s] at ISA ``altitude``
+    [m MSL], without ``params.effects`` (per-rotor thrusts with effects: :func:`rotor_thrusts`)."""
     w = check_array("w", w, (4,))
     xp = namespace(w, params, altitude)
     wc = xp.maximum(w, 0.0)
@@ -338,27 +382,65 @@ def gyroscopic_torque(omega: Array, w: Array, params: QuadParams) -> Array:
     return _gyro(xp, om, params.J_r * xp.sum(_spin(xp, params) * xp.maximum(w, 0.0)))
 
 
+def _lu3(J: Array) -> tuple:
+    """LU factors of the 3x3 inertia without pivoting (Doolittle; stable for SPD J), no LAPACK call.
+
+    For a diagonally dominant J this is the factorisation LAPACK ``getrf`` finds, and :func:`_lu3_solve`
+    repeats ``getrs``' operation order, so the result equals ``linalg.solve(J, b)`` to the last bit."""
+    a00, a01, a02 = J[0, 0], J[0, 1], J[0, 2]
+    l10, l20 = J[1, 0] / a00, J[2, 0] / a00
+    u11, u12 = J[1, 1] - l10 * a01, J[1, 2] - l10 * a02
+    l21 = (J[2, 1] - l20 * a01) / u11
+    u22 = (J[2, 2] - l20 * a02) - l21 * u12
+    return a00, a01, a02, l10, l20, u11, u12, l21, u22
+
+
+def _lu3_solve(xp, lu: tuple, b: Array) -> Array:
+    """x with J x = b from the factors of :func:`_lu3` (forward, then back substitution)."""
+    a00, a01, a02, l10, l20, u11, u12, l21, u22 = lu
+    y1 = b[1] - l10 * b[0]
+    x2 = ((b[2] - l20 * b[0]) - l21 * y1) / u22
+    x1 = (y1 - u12 * x2) / u11
+    x0 = (b[0] - a02 * x2 - a01 * x1) / a00
+    return xp.stack([x0, x1, x2])
+
+
 def _derivative(
     x: Array,
     w: Array,
     params: QuadParams,
     A: Array,
+    J_lu: tuple,
     wind_world: Array | None,
     f_ext_world: Array | None,
     tau_ext_body: Array | None,
+    vbat: Array | None,
     xp: Any,
 ) -> Array:
-    """Unchecked state derivative; ``A`` = allocation_matrix(params), ``xp`` the array namespace."""
+    """Unchecked state derivative; ``A`` = allocation_matrix(params), ``J_lu`` = _lu3(inertia), ``xp`` the
+    array namespace. Effects in ``params.effects`` are applied here (only the keys present)."""
     v = x[3:6]
     q = x[6:10]
     om = x[10:13]
     R = _rotmat(xp, q)
     sigma = _sigma(params, params.ground_altitude + x[2])
     wc = xp.maximum(w, 0.0)
-    wrench = sigma * (A @ (wc * wc))
+    w2 = wc * wc
+    scale = _thrust_scale(xp, x, params, vbat)  # thrust-stage effects: factor on each rotor's w^2
+    if scale is not None:
+        w2 = scale * w2
+    wrench = sigma * (A @ w2)
     v_rel = v if wind_world is None else v - wind_world
-    f_body = _drag_body(xp, R.T @ v_rel, xp.sum(wc), params, sigma)
+    vb = R.T @ v_rel
+    f_body = _drag_body(xp, vb, xp.sum(wc), params, sigma)
+    fw_eff = tau_eff = None
+    if has_stage(params, WRENCH_STAGE):  # wrench-stage effects
+        fw_eff, fb_eff, tau_eff = _effect_wrench(xp, x, (sigma * params.k_T) * w2, vb, params)
+        if fb_eff is not None:
+            f_body = f_body + fb_eff
     f_world = R @ f_body + R[:, 2] * wrench[0]
+    if fw_eff is not None:
+        f_world = f_world + fw_eff
     if f_ext_world is not None:
         f_world = f_world + f_ext_world
     gvec = xp.asarray(np.array([0.0, 0.0, -1.0])) * params.gravity
@@ -366,13 +448,15 @@ def _derivative(
     J = xp.asarray(params.inertia)
     h_rotor = params.J_r * xp.sum(_spin(xp, params) * wc)
     torque = wrench[1:] - _cross(xp, om, J @ om) + _gyro(xp, om, h_rotor)
+    if tau_eff is not None:
+        torque = torque + tau_eff
     if tau_ext_body is not None:
         torque = torque + tau_ext_body
-    om_dot = xp.linalg.solve(J, torque)
+    om_dot = _lu3_solve(xp, J_lu, torque)
     return xp.concatenate([v, v_dot, _quat_dot(xp, q, om), om_dot])
 
 
-def _check_inputs(x, w, wind_world, f_ext_world, tau_ext_body):
+def _check_inputs(x, w, wind_world, f_ext_world, tau_ext_body, vbat=None):
     x = check_array("x", x, (STATE_SIZE,))
     w = check_array("w", w, (4,))
     if wind_world is not None:
@@ -381,7 +465,9 @@ def _check_inputs(x, w, wind_world, f_ext_world, tau_ext_body):
         f_ext_world = check_array("f_ext_world", f_ext_world, (3,))
     if tau_ext_body is not None:
         tau_ext_body = check_array("tau_ext_body", tau_ext_body, (3,))
-    return x, w, wind_world, f_ext_world, tau_ext_body
+    if vbat is not None:
+        vbat = check_array("vbat", vbat, ())
+    return x, w, wind_world, f_ext_world, tau_ext_body, vbat
 
 
 def quad_derivative(
@@ -391,15 +477,19 @@ def quad_derivative(
     wind_world: Array | None = None,
     f_ext_world: Array | None = None,
     tau_ext_body: Array | None = None,
+    vbat: Array | None = None,
 ) -> Array:
-    """State derivative (13,) of the quadcopter.
+    """State derivative (13,) of the quadcopter, with the effects of ``params.effects``.
 
     ``x`` (13,) state, ``w`` (4,) rotor speeds [rad/s] (clipped at 0), ``wind_world`` (3,) air velocity [m/s,
-    ENU], ``f_ext_world`` (3,) external force [N, ENU], ``tau_ext_body`` (3,) external torque [N m, FLU].
+    ENU], ``f_ext_world`` (3,) external force [N, ENU], ``tau_ext_body`` (3,) external torque [N m, FLU],
+    ``vbat`` battery voltage [V] (used only by the ``battery_exponent`` effect; None: ``params.v_ref``).
     """
-    x, w, wind_world, f_ext_world, tau_ext_body = _check_inputs(x, w, wind_world, f_ext_world, tau_ext_body)
-    xp = namespace(x, w, params, wind_world, f_ext_world, tau_ext_body)
-    return _derivative(x, w, params, allocation_matrix(params), wind_world, f_ext_world, tau_ext_body, xp)
+    x, w, wind_world, f_ext_world, tau_ext_body, vbat = _check_inputs(x, w, wind_world, f_ext_world, tau_ext_body, vbat)
+    xp = namespace(x, w, params, wind_world, f_ext_world, tau_ext_body, vbat)
+    J_lu = _lu3(xp.asarray(params.inertia))
+    return _derivative(x, w, params, allocation_matrix(params), J_lu, wind_world, f_ext_world, tau_ext_body,
+                       vbat, xp)
 
 
 def normalize_state(x: Array) -> Array:
@@ -416,23 +506,38 @@ def quad_step(
     wind_world: Array | None = None,
     f_ext_world: Array | None = None,
     tau_ext_body: Array | None = None,
+    vbat: Array | None = None,
     substeps: int = 1,
     method: str = "rk4",
 ) -> Array:
     """Advance the state by ``dt`` [s] with inputs held constant (zero-order hold).
 
     ``substeps`` equal steps of ``method`` ("rk4" default, or "euler"), the quaternion renormalised after each.
-    Arguments as in :func:`quad_derivative`.
+    Arguments as in :func:`quad_derivative`; the allocation and the LU factors of J are
+    computed once per call.
     """
-    x, w, wind_world, f_ext_world, tau_ext_body = _check_inputs(x, w, wind_world, f_ext_world, tau_ext_body)
+    x, w, wind_world, f_ext_world, tau_ext_body, vbat = _check_inputs(x, w, wind_world, f_ext_world, tau_ext_body, vbat)
     dt = check_array("dt", dt, ())
     if not is_tracer(dt) and not float(dt) > 0.0:
         raise ValueError(f"dt must be positive [s], got {float(dt):g}")
-    xp = namespace(x, w, params, dt, wind_world, f_ext_world, tau_ext_body)
+    xp = namespace(x, w, params, dt, wind_world, f_ext_world, tau_ext_body, vbat)
+    J_lu = _lu3(xp.asarray(params.inertia))
     return integrate(
-        _derivative, x, dt, w, params, allocation_matrix(params), wind_world, f_ext_world, tau_ext_body, xp,
-        substeps=substeps, method=method, normalize=normalize_state,
+        _derivative, x, dt, w, params, allocation_matrix(params), J_lu, wind_world, f_ext_world, tau_ext_body,
+        vbat, xp, substeps=substeps, method=method, normalize=normalize_state,
     )
+
+
+def crazyflie_pwm_to_speed(pwm: Array) -> Array:
+    """Crazyflie 2.0 rotor speed [rad/s] at motor PWM ``pwm`` (0..65535): rpm = 0.2685 PWM + 4070.3 [F15]."""
+    a, b = CF_PWM_TO_RPM
+    return (a * pwm + b) * _RAD_S_PER_RPM
+
+
+def crazyflie_speed_to_pwm(w: Array) -> Array:
+    """Inverse of :func:`crazyflie_pwm_to_speed`: PWM (unclipped) for rotor speed ``w`` [rad/s]."""
+    a, b = CF_PWM_TO_RPM
+    return (w / _RAD_S_PER_RPM - b) / a
 
 
 def make_state(

@@ -15,6 +15,7 @@ import numpy as np
 from sixdof.dynamics import quadcopter as qd
 from sixdof.dynamics.actuators import ActuatorParams, ActuatorState, actuator_init, actuator_step
 from sixdof.dynamics.backend import namespace
+from sixdof.dynamics.battery import BatteryParams, battery_step, crazyflie_battery, iris_battery
 from sixdof.dynamics.disturbances.wind import (
     WIND_NOISE_SIZE,
     WindParams,
@@ -56,7 +57,7 @@ __all__ = [
 N_WAYPOINTS = 4
 OBS_SIZE = 25
 INFO_KEYS = ("position_error", "velocity_error", "in_tolerance", "power", "waypoint_index", "crashed",
-             "out_of_bounds", "flipped", "success")
+             "out_of_bounds", "flipped", "success", "battery_voltage")
 
 
 @params_dataclass
@@ -68,6 +69,7 @@ class QuadTaskParams:
 
     vehicle: qd.QuadParams = dataclasses.field(default_factory=qd.crazyflie)
     motor: ActuatorParams = None  # type: ignore[assignment]  # rotor-speed actuator; default from vehicle
+    battery: BatteryParams = None  # type: ignore[assignment]  # default from the vehicle (see default_battery)
     wind: WindParams = dataclasses.field(default_factory=lambda: WindParams(turbulence="direct",
                                                                              sigma=np.array([0.15, 0.15, 0.08]),
                                                                              length_scale=np.array([5.0, 5.0, 2.5]),
@@ -91,6 +93,7 @@ class QuadTaskParams:
     rate_gain: float = 20.0  # 1/s, proportional gain of the ctbr inner body-rate loop
     crash_penalty: float = 10.0  # subtracted once on crash / out of bounds / flip
     success_bonus: float = 10.0  # added once when the last waypoint is reached
+    battery_soc0: float = 1.0  # -, battery state of charge at reset (1 = full)
     dt: float = static_field(0.01)  # s, control period (100 Hz, the Crazyflie's position-loop rate)
     substeps: int = static_field(2)  # RK4 physics substeps per control period (5 ms each)
     mode: str = static_field("hover")
@@ -104,6 +107,8 @@ class QuadTaskParams:
             v = self.vehicle
             object.__setattr__(self, "motor", ActuatorParams(tau=np.full(4, float(v.motor_tau)), u_min=float(v.w_min),
                                                              u_max=float(v.w_max), lag=self.motor_lag))
+        if self.battery is None:
+            object.__setattr__(self, "battery", default_battery(self.vehicle))
 
     def validate(self) -> None:
         if self.mode not in ("hover", "waypoint", "track"):
@@ -116,8 +121,16 @@ class QuadTaskParams:
         for n in ("wind_speed_max", "velocity_noise_std", "attitude_noise_std", "start_offset", "start_tilt",
                   "start_speed", "start_rate"):
             require_nonnegative(n, getattr(self, n))
+        soc0 = float(self.battery_soc0)
+        if not 0.0 <= soc0 <= 1.0:
+            raise ValueError(f"battery_soc0 must be a state of charge in [0, 1], got {soc0:g}")
         for n in ("tolerance", "bound", "track_radius", "track_period", "max_rate_cmd", "rate_gain"):
             require_positive(n, getattr(self, n))
+
+
+def default_battery(vehicle: qd.QuadParams) -> BatteryParams:
+    """The battery of a named vehicle: the Iris 3S 5100 mAh pack for "iris", else the Crazyflie 1S 250 mAh."""
+    return iris_battery() if vehicle.name == "iris" else crazyflie_battery()
 
 
 class QuadState(NamedTuple):
@@ -134,6 +147,7 @@ class QuadState(NamedTuple):
     track_phase: Array  # rad (track mode)
     prev_action: Array  # (4,)
     time: Array  # s since reset
+    soc: Array  # battery state of charge [0, 1]
 
 
 class QuadTask:
@@ -142,23 +156,25 @@ class QuadTask:
     action_size = 4
     obs_size = OBS_SIZE
     info_keys = INFO_KEYS
-    vehicle_derived = ("motor",)  # rebuilt from the vehicle when only vehicle params are given
+    vehicle_derived = ("motor", "battery")  # rebuilt from the vehicle when only vehicle params are given
 
-    def __init__(self, mode: str = "hover", vehicle: str | qd.QuadParams = "crazyflie", control: str = "rotor_speeds",
+    def __init__(self, mode: str = "hover", vehicle: str = "crazyflie", control: str = "rotor_speeds",
                  dt: float = 0.01, substeps: int = 2, sensor_noise: bool = True, motor_lag: bool = True,
                  wind: bool = True, wind_speed: float = 0.5, turbulence_sigma: float | None = None,
                  gust_amplitude: float = 0.0, gust_start: float = 2.0, gust_duration: float = 1.0,
                  sensor_latency_steps: int = 0, **overrides: Any):
-        self.config = dict(mode=mode, vehicle=vehicle if isinstance(vehicle, str) else repr(vehicle), control=control,
+        if not isinstance(vehicle, str):
+            raise ValueError(f"vehicle must be a vehicle name ('crazyflie' or 'iris'), got a {type(vehicle).__name__}; "
+                             "pass vehicle parameters (a QuadParams, with or without effects) as params= instead")
+        self.config = dict(mode=mode, vehicle=vehicle, control=control,
                            dt=dt, substeps=substeps, sensor_noise=sensor_noise, motor_lag=motor_lag, wind=wind,
                            wind_speed=wind_speed, turbulence_sigma=turbulence_sigma, gust_amplitude=gust_amplitude,
                            gust_start=gust_start, gust_duration=gust_duration,
                            sensor_latency_steps=sensor_latency_steps, **{k: repr(v) for k, v in overrides.items()})
-        if isinstance(vehicle, str):
-            makers = {"crazyflie": qd.crazyflie, "iris": qd.iris}
-            if vehicle not in makers:
-                raise ValueError(f"vehicle must be one of {sorted(makers)} or a QuadParams, got {vehicle!r}")
-            vehicle = makers[vehicle]()
+        makers = {"crazyflie": qd.crazyflie, "iris": qd.iris}
+        if vehicle not in makers:
+            raise ValueError(f"vehicle must be one of {sorted(makers)} (vehicle parameters go to params=), got {vehicle!r}")
+        vehicle = makers[vehicle]()
         scale = float(vehicle.arm_length) / 0.046  # geometric scale w.r.t. the Crazyflie for default distances
         base = QuadTaskParams(vehicle=vehicle, mode=mode, control=control, dt=dt, substeps=substeps,
                               sensor_noise=sensor_noise, motor_lag=motor_lag, wind_on=wind)
@@ -267,7 +283,8 @@ class QuadTask:
         smp.check_consumed()
         s0 = QuadState(x=xp.zeros(13), motor=None, wind=wind_s, wind_mean=wind_mean, imu=imu_s, position=pos_s,
                        gyro=xp.zeros(3), p_meas=xp.zeros(3), waypoints=waypoints, wp_index=xp.asarray(0),
-                       track_phase=track_phase, prev_action=xp.zeros(4), time=xp.asarray(0.0))
+                       track_phase=track_phase, prev_action=xp.zeros(4), time=xp.asarray(0.0),
+                       soc=xp.zeros((), dtype=normal.dtype) + params.battery_soc0)
         target, target_vel = self._reference(s0, params, 0.0)
         p0 = target + params.start_offset * sym[0:3]
         v0 = target_vel + params.start_speed * sym[3:6]
@@ -293,20 +310,19 @@ class QuadTask:
         # wind (turbulence evolves once per control period; gusts are evaluated at the step time)
         wind_s = wind_step(s.wind, params.wind, dt, n_wind)
         wind = (s.wind_mean + wind_velocity(wind_s, params.wind, s.time)) if params.wind_on else xp.zeros(3)
-        effect_terms = None
-        if type(params.vehicle) is not qd.QuadParams:  # e.g. calibrated params with identified effects
-            from sixdof.identify.calibrated import quad_effect_terms as effect_terms
+        veh = params.vehicle
 
         def substep(carry):
-            x, motor, power = carry
+            x, motor, power, soc, _ = carry
             motor, w = actuator_step(motor, w_cmd, params.motor, h)
-            f_ext = tau_ext = None
-            if effect_terms is not None:  # per-rotor thrust factors, CoM offset, battery, ground effect, ...
-                w, f_ext, tau_ext = effect_terms(params.vehicle, x, w, wind=wind)
-            x = qd.quad_step(x, w, params.vehicle, h, wind_world=wind, f_ext_world=f_ext, tau_ext_body=tau_ext)
-            return x, motor, power + xp.sum(params.vehicle.k_Q * w**3) / params.substeps
+            p_shaft = xp.sum(veh.k_Q * w**3)  # W, rotor shaft power (sea-level k_Q)
+            soc, vbat = battery_step(soc, p_shaft, params.battery, h)
+            # the vehicle's effects (params.vehicle.effects) act inside quad_step
+            x = qd.quad_step(x, w, veh, h, wind_world=wind, vbat=vbat)
+            return x, motor, power + p_shaft / params.substeps, soc, vbat
 
-        x, motor, power = repeat(params.substeps, substep, (s.x, s.motor, xp.zeros((), dtype=s.x.dtype)))
+        zero = xp.zeros((), dtype=s.x.dtype)
+        x, motor, power, soc, vbat = repeat(params.substeps, substep, (s.x, s.motor, zero, s.soc * 1.0, zero))
         time = s.time + dt
         # sensors
         R = quat_to_rotmat(x[6:10])
@@ -323,7 +339,7 @@ class QuadTask:
         wp_index = s.wp_index + reached.astype(s.wp_index.dtype) if params.mode == "waypoint" else s.wp_index
         success = (wp_index >= N_WAYPOINTS) if params.mode == "waypoint" else xp.asarray(False)
         new = s._replace(x=x, motor=motor, wind=wind_s, imu=imu_s, position=pos_s, gyro=imu_m[0:3], p_meas=p_m,
-                         wp_index=xp.minimum(wp_index, N_WAYPOINTS), prev_action=action * 1.0, time=time)
+                         wp_index=xp.minimum(wp_index, N_WAYPOINTS), prev_action=action * 1.0, time=time, soc=soc)
         obs = self._observe(new, params, n_est * noise_on)
         # episode end
         crashed = x[2] < 0.0
@@ -344,6 +360,7 @@ class QuadTask:
             "out_of_bounds": out.astype(x.dtype),
             "flipped": flipped.astype(x.dtype),
             "success": success.astype(x.dtype),
+            "battery_voltage": vbat,
         }
         return StepResult(new, obs, reward, fail | success, info)
 
@@ -364,7 +381,7 @@ class QuadTask:
 
 _COMMON_ARGS = """
     Arguments (``gymnasium.make(id, **kwargs)`` or ``make_vec``):
-        vehicle: "crazyflie" (default) or "iris" (3DR Iris), or a :class:`~sixdof.dynamics.quadcopter.QuadParams`.
+        vehicle: "crazyflie" (default) or "iris" (3DR Iris), a name only (vehicle parameters go to ``params``).
         control: "rotor_speeds" (default; action i -> squared speed fraction of rotor i, Crazyflie order M1..M4)
             or "ctbr" (action 0 -> collective thrust 0..4 k_T w_max^2, actions 1..3 -> body rates
             +-max_rate_cmd rad/s, tracked by a proportional body-rate loop on the gyro).
@@ -374,11 +391,19 @@ _COMMON_ARGS = """
         wind_speed (0.5 m/s): maximum mean wind speed; turbulence_sigma (None: 0.15/0.15/0.08 m/s Dryden);
         gust_amplitude (0 m/s), gust_start (2 s), gust_duration (1 s): a 1-cosine gust along x.
         sensor_latency_steps (0): position-sensor latency in control steps.
-        params: a full :class:`QuadTaskParams`, or vehicle parameters alone: a ``QuadParams`` or the calibrated
-            parameters of ``sixdof.identify.load("calibrated.json")``, whose identified effects (per-rotor thrust
-            factors, CoM offset, battery-voltage thrust, external force/torque, ground effect) act in the dynamics.
-        randomize: domain randomisation, {"vehicle.mass": 0.2, "vehicle.k_T": 0.1, "wind_speed_max": 0.5, ...}
-            (dotted parameter path -> relative half-range; each reset draws U(1-r, 1+r) factors, seeded).
+        params: a full :class:`QuadTaskParams`, or vehicle parameters alone: a
+            :class:`~sixdof.dynamics.quadcopter.QuadParams` (e.g. ``sixdof.identify.load("calibrated.json")``),
+            which replaces the default vehicle (its motor model and battery are rebuilt from it). Its
+            ``effects`` mapping (:data:`~sixdof.dynamics.quad_effects.QUAD_EFFECTS`: thrust_factor,
+            battery_exponent, ground_effect_gain, com_offset, linear_drag, rotor_drag_moment, external_force,
+            external_torque) acts in the dynamics; absent effects are neutral and cost nothing.
+        Battery: the state carries the state of charge (``battery_soc0``, default 1.0); each substep draws the
+            rotor shaft power sum k_Q w^3 / efficiency from ``QuadTaskParams.battery`` (Crazyflie 250 mAh 1S,
+            Iris 5100 mAh 3S; linear open-circuit voltage, internal-resistance sag) and passes the terminal
+            voltage to the dynamics, where it changes the thrust only through the ``battery_exponent`` effect.
+        randomize: domain randomisation, {"vehicle.mass": 0.2, "vehicle.k_T": 0.1, "wind_speed_max": 0.5,
+            "vehicle.effects.thrust_factor": 0.1, ...} (dotted parameter path -> relative half-range; each reset
+            draws U(1-r, 1+r) factors, seeded).
         backend: "auto" (JAX if installed, else numpy), "jax" or "numpy".
         render_mode: "rgb_array" or "human".
 """
@@ -410,7 +435,8 @@ _COMMON_SPACES = """
         minus ``crash_penalty`` (10) on a crash, flip or leaving the bounds, plus ``success_bonus`` (10)
         when the last waypoint is reached.
         ``info`` per step: position_error [m], velocity_error [m/s], in_tolerance (|e| < 0.1 m), power
-        (sum k_Q w^3, W), waypoint_index, crashed, out_of_bounds, flipped, success, diverged, state.
+        (rotor shaft power sum k_Q w^3, W), waypoint_index, crashed, out_of_bounds, flipped, success,
+        battery_voltage (terminal voltage under load, V), diverged, state.
 
     Episode End:
         Termination: crash (z < 0, the ground), flip (body z pointing down), farther than ``bound``

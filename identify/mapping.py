@@ -14,7 +14,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from sixdof.dynamics.effects import EffectRegistry, get_path, set_path
+from sixdof.dynamics.effects import EffectRegistry, set_path
 from sixdof.identify.model_data import ParamSpec
 
 __all__ = ["params_from_theta", "effect_name_of_path"]
@@ -35,34 +35,75 @@ def params_from_theta(base: Any, specs: Sequence[ParamSpec], theta: Mapping[str,
     quantities (not part of the vehicle) and are skipped. Effect entries whose every element is at the spec's
     neutral value are dropped unless ``keep_neutral`` (absent = neutral). Works with numpy values and with JAX
     tracers (for fitting under ``jit``/``grad``).
+
+    All values are gathered first and written with one ``dataclasses.replace`` of ``base`` (one validation), so
+    the mapping is cheap enough to run inside every prediction of a fit. Paths deeper than ``field[.key][i]``
+    fall back to :func:`sixdof.dynamics.effects.set_path`.
     """
+    import dataclasses
+
     values = theta if isinstance(theta, Mapping) else {s.name: theta[i] for i, s in enumerate(specs)}
-    p = base
+    fields: dict[str, Any] = {}  # top-level field -> new value (arrays as lists of elements while building)
+    effects: dict[str, Any] = dict(getattr(base, "effects", {}) or {})
     touched: dict[str, list[ParamSpec]] = {}
+    deep: list[tuple[str, Any, Any]] = []
     for s in specs:
         if not s.path:
             continue
         v = s.offset + s.factor * values[s.name]
         name = effect_name_of_path(s.path)
-        default = registry[name].neutral_value() if name is not None else None
-        p = set_path(p, s.path, v, default=default)
         if name is not None:
+            key, idx = _split_index(s.path.split(".", 1)[1])
+            if "." in key:
+                deep.append((s.path, v, registry[name].neutral_value()))
+                continue
+            current = effects.get(name, registry[name].neutral_value())
+            effects[name] = v if idx is None else _with_element(current, idx, v)
             touched.setdefault(name, []).append(s)
-    if keep_neutral:
-        return p
-    drop = []
-    for name, ss in touched.items():
-        try:
-            vals = [float(values[s.name]) for s in ss]
-        except (TypeError, ValueError):  # traced values: keep
             continue
-        full = np.asarray(get_path(p, f"effects.{name}"), dtype=float)
-        if all(abs(v - s.neutral) <= 0.0 for v, s in zip(vals, ss)) and np.allclose(
-                full, registry[name].neutral_value(), rtol=0.0, atol=0.0):
-            drop.append(name)
-    if drop:
-        import dataclasses
-
-        eff = {k: v for k, v in p.effects.items() if k not in drop}
-        p = dataclasses.replace(p, effects=eff)
+        key, idx = _split_index(s.path)
+        if "." in key:
+            deep.append((s.path, v, None))
+            continue
+        if idx is None:
+            fields[key] = v
+        else:
+            current = fields.get(key, getattr(base, key))
+            fields[key] = _with_element(current, idx, v)
+    if not keep_neutral:
+        for name, ss in touched.items():
+            try:
+                at_neutral = all(float(values[s.name]) == s.neutral for s in ss)
+                full = np.asarray(effects[name], dtype=float)
+            except (TypeError, ValueError):  # traced values: keep
+                continue
+            except Exception:  # noqa: BLE001 - JAX tracer conversion errors
+                continue
+            if at_neutral and np.array_equal(full, registry[name].neutral_value()):
+                del effects[name]
+    if touched or "effects" in fields:
+        fields["effects"] = effects
+    p = dataclasses.replace(base, **fields) if fields else base
+    for path, v, default in deep:
+        p = set_path(p, path, v, default=default)
     return p
+
+
+def _split_index(part: str) -> tuple[str, int | None]:
+    if part.endswith("]") and "[" in part:
+        k, i = part[:-1].split("[", 1)
+        return k, int(i)
+    return part, None
+
+
+def _with_element(arr: Any, idx: int, value: Any) -> Any:
+    """``arr`` with element ``idx`` replaced (numpy copy, or ``.at[].set`` when either side is a JAX value)."""
+    from sixdof.dynamics.backend import is_jax
+
+    if is_jax(arr) or is_jax(value):
+        import jax.numpy as jnp
+
+        return jnp.asarray(arr).at[idx].set(value)
+    a = np.array(arr, dtype=np.float64)
+    a[idx] = float(value)
+    return a

@@ -12,7 +12,8 @@ from sixdof.dynamics import quadcopter as qd
 from sixdof.identify.model_data import ModelData, UnusableDataError, guard_mask, runs
 from sixdof.identify.quad_model import CF_V_REF, QuadModel
 
-__all__ = ["crazyflie_data", "px4_model", "px4_data"]
+__all__ = ["crazyflie_data", "px4_model", "px4_data", "QUAD_STATE_COLUMNS", "quad_state_data", "quad_log",
+           "quad_log_data"]
 
 
 def crazyflie_data(
@@ -152,6 +153,8 @@ def px4_model(log: Any) -> QuadModel:
     except KeyError as exc:
         raise UnusableDataError(src, f"rotor geometry parameter {exc.args[0]} missing") from None
     hover = float(prm.get("MPC_THR_HOVER", 0.5) or 0.5)
+    if n != 4:
+        raise UnusableDataError(src, f"CA_ROTOR_COUNT = {n}: the multirotor dynamics model has four rotors")
     p = qd.iris()
     name = f"px4-{log.metadata.get('sys_autostart', 'quad')}"
     m = QuadModel(p, thrust_map="normalized", rotor_xy=xy, spin_km=km, body_frame="FRD", hover_thrust=hover,
@@ -261,3 +264,104 @@ def px4_data(log: Any, *, model: QuadModel | None = None, fc: Any = (2.0, 1.0, 1
                      mdl.channels, dict(mdl.units), np.concatenate(ts), {k: np.concatenate(v) for k, v in regs.items()},
                      srcs, None, meta, guard_mask(off, segs, int(round(guard * rate))))
 
+
+
+# ------------------------------------------------------------------------------------ full-state quad logs
+#: columns of a full-state quad log in the project schema (:mod:`sixdof.identify.csvlog`): 13-state (ENU
+#: position and velocity, scalar-first body->world quaternion, FLU body rates), rotor speeds, battery voltage
+QUAD_STATE_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("x", "m"), ("y", "m"), ("z", "m"), ("qw", "1"), ("qx", "1"), ("qy", "1"), ("qz", "1"),
+    ("vx", "m/s"), ("vy", "m/s"), ("vz", "m/s"), ("p", "rad/s"), ("q", "rad/s"), ("r", "rad/s"),
+    ("w1", "rad/s"), ("w2", "rad/s"), ("w3", "rad/s"), ("w4", "rad/s"), ("vbat", "V"))
+
+_STATE_ORDER = ("x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "p", "q", "r")  # sixdof 13-state
+
+
+def quad_state_data(X: np.ndarray, W: np.ndarray, dt: float, vbat: np.ndarray | None = None, *,
+                    fc: float = 5.0, source: str | None = None, guard: float = 0.1,
+                    params: qd.QuadParams | None = None) -> ModelData:
+    """:class:`ModelData` of :class:`~sixdof.identify.quad_state_model.QuadStateModel` from 13-states ``X``
+    (N, 13; [p, v, q, omega], ENU/FLU), rotor speeds ``W`` (N, 4) [rad/s] and battery voltage ``vbat`` (N,) [V]
+    (None: the model's v_ref) at step ``dt`` [s]: channels v_dot, omega_dot by central differences, filtered at
+    ``fc`` [Hz]."""
+    from sixdof.identify.quad_state_model import QuadStateModel
+
+    X = np.asarray(X, dtype=float)
+    W = np.asarray(W, dtype=float)
+    n = X.shape[0]
+    if X.ndim != 2 or X.shape[1] != 13 or W.shape != (n, 4):
+        raise ValueError(f"X must be (N, 13) and W (N, 4), got {X.shape} and {W.shape}")
+    y = np.concatenate([np.gradient(X[:, 3:6], dt, axis=0), np.gradient(X[:, 10:13], dt, axis=0)], axis=1)
+    t = np.arange(n) * dt
+    inputs = {"x": X, "w": W}
+    if vbat is not None:
+        inputs["vbat"] = np.asarray(vbat, dtype=float)
+    regs = {f"w{i + 1}": W[:, i] for i in range(4)}
+    for j, nm in enumerate(("vx", "vy", "vz")):
+        regs[nm] = X[:, 3 + j]
+    regs["height"] = X[:, 2]
+    m = QuadStateModel
+    return ModelData(y, inputs, [(0, n)], 1.0 / dt, fc, m.channels, dict(m.units), t, regs,
+                     [{"file": source, "t0": 0.0, "t1": float(t[-1]), "duration_s": float(n * dt)}], None,
+                     {"model": "quad", "source": source, "warnings": [], "has_vbat": vbat is not None},
+                     guard_mask(n, [(0, n)], int(round(guard / dt))))
+
+
+def quad_log(X: np.ndarray, W: np.ndarray, dt: float, vbat: np.ndarray | None = None, *,
+             source: str | None = None, t0: float = 0.0) -> Any:
+    """A :class:`~sixdof.identify.logs.FlightLog` of 13-states ``X`` (N, 13; sixdof order [p, v, q, omega]),
+    rotor speeds ``W`` (N, 4) [rad/s] and battery voltage ``vbat`` (N,) [V] (None: column left out) in the
+    :data:`QUAD_STATE_COLUMNS` schema (write with :func:`sixdof.identify.csvlog.write_csv_log`, read back
+    with :func:`quad_log_data`)."""
+    from sixdof.identify.logs import FlightLog, Signal
+
+    X = np.asarray(X, dtype=float)
+    W = np.asarray(W, dtype=float)
+    if X.ndim != 2 or X.shape[1] != 13 or W.shape != (X.shape[0], 4):
+        raise ValueError(f"X must be (N, 13) and W (N, 4), got {X.shape} and {W.shape}")
+    t = t0 + np.arange(X.shape[0]) * float(dt)
+    units = dict(QUAD_STATE_COLUMNS)
+    log = FlightLog(source=source or "quad:arrays", vehicle="quad")
+    for j, name in enumerate(_STATE_ORDER):
+        log.add(Signal(name, t, X[:, j], units[name]))
+    for i in range(4):
+        log.add(Signal(f"w{i + 1}", t, W[:, i], "rad/s"))
+    if vbat is not None:
+        log.add(Signal("vbat", t, np.asarray(vbat, dtype=float), "V"))
+    log.metadata.update({"kind": "quad_state", "vehicle": "quad"})
+    return log
+
+
+def quad_log_data(log: Any, *, rate: float | None = None, fc: float = 5.0, guard: float = 0.1) -> ModelData:
+    """:class:`ModelData` of the full-state quad model from a :func:`quad_log` schema log (e.g. a CSV in the
+    project schema): states resampled linearly, rotor speeds and voltage held, units converted to SI. Raises
+    :class:`UnusableDataError` naming every missing column, or on gaps / fewer than 50 samples."""
+    from sixdof.identify.logs import MissingSignalsError
+    from sixdof.identify.prepare import prepare
+
+    src = getattr(log, "source", None)
+    names = [n for n, _ in QUAD_STATE_COLUMNS if n != "vbat"]
+    has_v = "vbat" in set(log.names())
+    if has_v:
+        names.append("vbat")
+    held = {"w1", "w2", "w3", "w4", "vbat"}
+    try:
+        ds = prepare(log, names, rate=rate, methods={n: ("zoh" if n in held else "linear") for n in names},
+                     to_units={n: u for n, u in QUAD_STATE_COLUMNS if n in names}, min_duration=0.0)
+    except MissingSignalsError as exc:
+        raise UnusableDataError(src, f"unusable for the full-state quad model: missing {', '.join(exc.missing)}") from None
+    if ds.t.shape[0] < 50:
+        raise UnusableDataError(src, f"only {ds.t.shape[0]} samples (need >= 50)")
+    if not np.all(ds.valid):
+        raise UnusableDataError(src, f"{int(np.sum(~ds.valid))} grid samples fall in gaps of the state signals")
+    X = np.stack([ds[n] for n in _STATE_ORDER], axis=1)
+    qn = np.linalg.norm(X[:, 6:10], axis=1)
+    if np.any(qn < 0.5) or not np.all(np.isfinite(X)):
+        raise UnusableDataError(src, "attitude quaternion (qw, qx, qy, qz) is not a unit quaternion")
+    X[:, 6:10] /= qn[:, None]
+    W = np.stack([ds[f"w{i}"] for i in range(1, 5)], axis=1)
+    dt = float(ds.t[1] - ds.t[0])
+    md = quad_state_data(X, W, dt, ds["vbat"] if has_v else None, fc=fc, source=src, guard=guard)
+    md.meta["prepare"] = ds.report
+    md.meta["warnings"] = list(getattr(log, "warnings", [])) + ([] if has_v else ["no vbat column: battery_thrust is not a candidate"])
+    return md

@@ -187,11 +187,9 @@ def test_vehicle_params_alone_replace_the_default_vehicle():
         gym.make("QuadHover-v0", params=3)
 
 
-def test_calibrated_params_with_identified_effects_act_in_the_env(tmp_path):
-    from sixdof.identify.calibrated import CalibratedQuadParams
-
+def test_vehicle_params_with_effects_act_in_the_env():
     nominal = gym.make("QuadHover-v0", **QUIET)
-    weak = CalibratedQuadParams(thrust_factor=np.array([1.0, 1.0, 0.6, 1.0]), effects=("rotor_thrust_loss",))
+    weak = qd.crazyflie(effects={"thrust_factor": [1.0, 1.0, 0.6, 1.0]})
     faulty = gym.make("QuadHover-v0", params=weak, **QUIET)
     a = np.full(4, -0.1, np.float32)
     nominal.reset(seed=0)
@@ -199,12 +197,31 @@ def test_calibrated_params_with_identified_effects_act_in_the_env(tmp_path):
     for _ in range(20):
         *_, i_nom = nominal.step(a)
         *_, i_flt = faulty.step(a)
-    # M3 (rear-left) weak: positive pitch rate... any case the body rates differ and the weak side drops
-    assert np.abs(i_flt["state"][10:13] - i_nom["state"][10:13]).max() > 0.5
-    same = gym.make("QuadHover-v0", params=CalibratedQuadParams(), **QUIET)  # no effect: identical to nominal
+    # M3 (back-left) weak: the vehicle rolls left (tau_x < 0) and pitches nose-up (tau_y < 0)
+    d_om = i_flt["state"][10:13] - i_nom["state"][10:13]
+    assert d_om[0] < -0.5 and d_om[1] < -0.5
+    same = gym.make("QuadHover-v0", params=qd.crazyflie(effects={}), **QUIET)  # no effect: identical to nominal
     same.reset(seed=0)
     nominal.reset(seed=0)
     for _ in range(20):
         *_, i_s = same.step(a)
         *_, i_n = nominal.step(a)
-    np.testing.assert_allclose(i_s["state"], i_n["state"], rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(i_s["state"], i_n["state"])
+
+
+def test_vehicle_keyword_takes_a_name_only():
+    with pytest.raises(ValueError, match="params="):
+        gym.make("QuadHover-v0", vehicle=qd.crazyflie())
+
+
+def test_battery_voltage_sags_under_load_and_drops_with_charge():
+    env = gym.make("QuadHover-v0", **QUIET)
+    env.reset(seed=0)
+    bat = env.unwrapped.state.params.battery
+    *_, hover = env.step(np.full(4, -0.1, np.float32))
+    *_, full = env.step(np.full(4, 0.6, np.float32))
+    assert float(bat.v_full) > hover["battery_voltage"] > full["battery_voltage"]
+    low = gym.make("QuadHover-v0", battery_soc0=0.2, **QUIET)
+    low.reset(seed=0)
+    *_, i_low = low.step(np.full(4, -0.1, np.float32))
+    assert i_low["battery_voltage"] < hover["battery_voltage"] - 0.5 * (float(bat.v_full) - float(bat.v_empty))

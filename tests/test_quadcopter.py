@@ -420,6 +420,12 @@ def test_bad_inputs_raise_value_error_naming_argument():
         (dict(spin=(1.0, 1.0, 1.0, 1.0)), "singular"),
         (dict(spin=(1.0, -1.0, 2.0, -1.0)), "spin"),
         (dict(ground_altitude=20000.0), "ground_altitude"),
+        (dict(v_ref=0.0), "v_ref"),
+        (dict(rotor_radius=-0.01), "rotor_radius"),
+        (dict(effects={"thrust_fator": np.ones(4)}), "thrust_fator"),
+        (dict(effects={"com_offset": [0.0, 0.0]}), "com_offset"),
+        (dict(effects={"thrust_factor": [1.0, 1.0, -0.5, 1.0]}), "thrust_factor"),
+        (dict(effects={"ground_effect_gain": float("nan")}), "ground_effect_gain"),
     ],
 )
 def test_invalid_params_raise_value_error_naming_them(change, match):
@@ -432,8 +438,9 @@ def test_params_json_roundtrip():
 
     from sixdof.dynamics.params import from_dict, to_dict
 
-    for p in (qc.crazyflie(), qc.iris()):
+    for p in (qc.crazyflie(), qc.iris(), qc.crazyflie(effects={"thrust_factor": [1, 0.9, 1, 1], "com_offset": [1e-3, 0, 0]})):
         p2 = from_dict(qc.QuadParams, json.loads(json.dumps(to_dict(p))))
+        assert sorted(p2.effects) == sorted(p.effects)
         assert p2.spin == p.spin and p2.rotor_order == p.rotor_order and p2.layout == p.layout
         np.testing.assert_array_equal(qc.allocation_matrix(p2), qc.allocation_matrix(p))
         x = qc.make_state(omega=(0.1, 0.2, 0.3))
@@ -455,3 +462,24 @@ def test_make_state_and_frames():
     # negative rotor speeds are clipped to zero: free fall
     xd = qc.quad_derivative(qc.make_state(), np.full(4, -500.0), p)
     assert xd[5] == pytest.approx(-p.gravity, rel=1e-15)
+
+
+def test_crazyflie_pwm_map_is_foerster_linear_rpm_and_invertible():
+    a, b = qc.CF_PWM_TO_RPM
+    pwm = np.array([0.0, 10000.0, 65535.0])
+    w = qc.crazyflie_pwm_to_speed(pwm)
+    np.testing.assert_allclose(w * 60.0 / (2 * math.pi), a * pwm + b, rtol=1e-14)
+    np.testing.assert_allclose(qc.crazyflie_speed_to_pwm(w), pwm, atol=1e-9)
+    assert float(w[-1]) == pytest.approx(float(qc.crazyflie().w_max), rel=1e-14)  # full PWM = w_max
+
+
+def test_closed_form_inertia_solve_matches_linalg():
+    rng = np.random.default_rng(0)
+    for J in (np.asarray(qc.crazyflie().inertia), np.asarray(qc.iris().inertia)):
+        lu = qc._lu3(J)
+        for b in rng.standard_normal((200, 3)) * 1e-4:
+            np.testing.assert_allclose(qc._lu3_solve(np, lu, b), np.linalg.solve(J, b), rtol=1e-14, atol=1e-20)
+    M = rng.standard_normal((3, 3))
+    J = M @ M.T + 0.5 * np.eye(3)  # general SPD
+    b = rng.standard_normal(3)
+    np.testing.assert_allclose(qc._lu3_solve(np, qc._lu3(J), b), np.linalg.solve(J, b), rtol=1e-12)
