@@ -38,10 +38,8 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
-from sixdof.dynamics.backend import check_array, is_tracer, namespace
+from sixdof.dynamics.backend import Array, check_array, is_tracer, namespace
 from sixdof.dynamics.params import params_dataclass, static_field
-
-Array = Any
 
 __all__ = [
     "ActuatorParams",
@@ -238,5 +236,5 @@ class _ActuatorFunctions(NamedTuple):
 
 
 #: The actuator model of this module bundled as an :class:`ActuatorModel`.
-FIRST_ORDER_ACTUATOR: ActuatorModel = _ActuatorFunctions(init=actuator_init, step=actuator_step)  # type: ignore
+FIRST_ORDER_ACTUATOR: ActuatorModel = _ActuatorFunctions(init=actuator_init, step=actuator_step)
 

@@ -8,7 +8,7 @@ never draws random numbers; noise enters through explicit arguments.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, TypeAlias
 
 import numpy as np
 
@@ -22,7 +22,14 @@ except ImportError:  # pragma: no cover - exercised only without jax installed
     jnp = None  # type: ignore[assignment]
     HAS_JAX = False
 
+#: numpy.ndarray or jax.Array (Any for the type checker: jax and numpy share no protocol that mypy accepts for
+#: both, and every dynamics function also takes Python scalars where it takes arrays). The one alias for all of
+#: sixdof.dynamics, sixdof.envs and sixdof.identify; ``Union[np.ndarray, jax.Array]`` was tried and rejected
+#: for the scalar defaults and arguments (``altitude: Array = 0.0``) it flags.
+Array: TypeAlias = Any
+
 __all__ = [
+    "Array",
     "HAS_JAX",
     "namespace",
     "is_jax",

@@ -15,10 +15,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from sixdof.dynamics.backend import namespace
+from sixdof.dynamics.backend import Array, namespace
 from sixdof.dynamics.params import params_dataclass, require_positive
-
-Array = Any
 
 __all__ = [
     "BatteryParams",

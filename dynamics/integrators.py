@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-Array = Any
+from sixdof.dynamics.backend import Array
+
 Derivative = Callable[..., Array]
 
 __all__ = ["euler_step", "rk4_step", "integrate"]

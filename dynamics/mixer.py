@@ -53,9 +53,7 @@ from typing import Any
 import numpy as np
 
 from sixdof.dynamics.atmosphere import density_ratio
-from sixdof.dynamics.backend import check_array, namespace
-
-Array = Any
+from sixdof.dynamics.backend import Array, check_array, namespace
 
 __all__ = [
     "LAYOUTS",

@@ -18,7 +18,7 @@ never on tracers, so invalid parameter sets fail early with a message naming the
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Any, Callable, TypeVar
+from typing import TYPE_CHECKING, Any, Callable, Mapping, TypeVar
 
 import numpy as np
 
@@ -62,7 +62,12 @@ def array_field(value: Any) -> Any:
 
 
 def _any_tracer(obj: Any) -> bool:
-    return any(is_tracer(getattr(obj, f.name)) for f in dataclasses.fields(obj))
+    """True when a field, or a value of a mapping field (e.g. ``effects``), is a JAX tracer."""
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if is_tracer(v) or (isinstance(v, Mapping) and any(is_tracer(x) for x in v.values())):
+            return True
+    return False
 
 
 if TYPE_CHECKING:  # tell type checkers that the decorator makes a frozen dataclass (PEP 681)
@@ -91,7 +96,7 @@ def params_dataclass(cls: type[T]) -> type[T]:
         if validate is not None and not _any_tracer(self) and _all_concrete(self):
             validate()
 
-    cls.__post_init__ = __post_init__  # type: ignore[attr-defined]
+    cls.__post_init__ = __post_init__  # type: ignore[attr-defined]  # hook added to the class being decorated
     dc: Any = dataclasses.dataclass(frozen=True, eq=False)(cls)
     if HAS_JAX:
         fields = dataclasses.fields(dc)
@@ -138,7 +143,7 @@ def _all_concrete(obj: Any) -> bool:
 
 def replace(obj: T, **changes: Any) -> T:
     """``dataclasses.replace`` that re-validates."""
-    return dataclasses.replace(obj, **changes)  # type: ignore[type-var]
+    return dataclasses.replace(obj, **changes)  # type: ignore[type-var]  # T unbound: callers pass dataclasses
 
 
 def _value_str(v: Any) -> str:
@@ -199,15 +204,15 @@ def to_dict(obj: Any) -> dict[str, Any]:
 
 def from_dict(cls: type[T], data: dict[str, Any]) -> T:
     """Inverse of :func:`to_dict`; unknown keys raise ValueError naming them."""
-    names = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    names = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]  # T unbound: cls is a dataclass
     unknown = sorted(set(data) - set(names))
     if unknown:
         raise ValueError(f"unknown parameter(s) for {cls.__name__}: {unknown}")
     kwargs = {}
-    hints = {f.name: f.type for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    hints = {f.name: f.type for f in dataclasses.fields(cls)}  # type: ignore[arg-type]  # as above
     for k, v in data.items():
         fld = names[k]
-        default = fld.default_factory() if fld.default_factory is not dataclasses.MISSING else fld.default  # type: ignore[misc, operator]
+        default = fld.default_factory() if fld.default_factory is not dataclasses.MISSING else fld.default
         if dataclasses.is_dataclass(default) and isinstance(v, dict):
             kwargs[k] = from_dict(type(default), v)
         else:

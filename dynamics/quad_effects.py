@@ -21,10 +21,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from sixdof.dynamics.atmosphere import density_ratio
-from sixdof.dynamics.backend import namespace
+from sixdof.dynamics.backend import Array, namespace
 from sixdof.dynamics.effects import EffectRegistry, EffectSpec
-
-Array = Any
 
 __all__ = [
     "QuadEffectSpec",
@@ -184,4 +182,5 @@ def effect_wrench(x: Array, thrusts: Array, v_air_body: Array, params: Any) -> t
     ``v_air_body`` (3,) [m/s, FLU]. Zeros where no effect contributes."""
     xp = namespace(x, thrusts, v_air_body, params)
     parts = _effect_wrench(xp, x, thrusts, v_air_body, params)
-    return tuple(xp.zeros(3) if p is None else p for p in parts)  # type: ignore[return-value]
+    f_world, f_body, tau_body = (xp.zeros(3) if p is None else p for p in parts)
+    return f_world, f_body, tau_body

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from sixdof.dynamics.atmosphere import H_MIN, H_TROPOPAUSE, air_density, density_ratio
-from sixdof.dynamics.backend import check_array, is_tracer, namespace
+from sixdof.dynamics.backend import Array, check_array, is_tracer, namespace
 from sixdof.dynamics.effects import make_effects
 from sixdof.dynamics.integrators import integrate
 from sixdof.dynamics.mixer import (
@@ -80,7 +80,6 @@ from sixdof.dynamics.params import (
 )
 from sixdof.dynamics.rotations import euler_to_quat, quat_normalize
 
-Array = Any
 
 __all__ = [
     "STATE_SIZE",

@@ -16,11 +16,7 @@ Sec. 2.2 (Euler angles) and 2.3 (unit quaternions).
 
 from __future__ import annotations
 
-from typing import Any
-
-from sixdof.dynamics.backend import namespace
-
-Array = Any
+from sixdof.dynamics.backend import Array, namespace
 
 __all__ = [
     "skew",

@@ -14,7 +14,7 @@ import numpy as np
 
 from sixdof.dynamics import quadcopter as qd
 from sixdof.dynamics.actuators import ActuatorParams, ActuatorState, actuator_init, actuator_step
-from sixdof.dynamics.backend import namespace
+from sixdof.dynamics.backend import Array, namespace
 from sixdof.dynamics.battery import BatteryParams, battery_step, crazyflie_battery, iris_battery
 from sixdof.dynamics.disturbances.wind import (
     WIND_NOISE_SIZE,
@@ -40,8 +40,6 @@ from sixdof.dynamics.sensors.position import (
 from sixdof.envs.common import Samples, repeat, tracking_reward
 from sixdof.envs.core import NoiseSizes, StepResult
 from sixdof.envs.shell import SixDofEnv, SixDofVectorEnv
-
-Array = Any
 
 __all__ = [
     "QuadTaskParams",
@@ -174,9 +172,9 @@ class QuadTask:
         makers = {"crazyflie": qd.crazyflie, "iris": qd.iris}
         if vehicle not in makers:
             raise ValueError(f"vehicle must be one of {sorted(makers)} (vehicle parameters go to params=), got {vehicle!r}")
-        vehicle = makers[vehicle]()
-        scale = float(vehicle.arm_length) / 0.046  # geometric scale w.r.t. the Crazyflie for default distances
-        base = QuadTaskParams(vehicle=vehicle, mode=mode, control=control, dt=dt, substeps=substeps,
+        veh = makers[vehicle]()
+        scale = float(veh.arm_length) / 0.046  # geometric scale w.r.t. the Crazyflie for default distances
+        base = QuadTaskParams(vehicle=veh, mode=mode, control=control, dt=dt, substeps=substeps,
                               sensor_noise=sensor_noise, motor_lag=motor_lag, wind_on=wind)
         wind_p = base.wind
         sig = np.asarray(wind_p.sigma) if turbulence_sigma is None else np.full(3, float(turbulence_sigma))
@@ -187,7 +185,7 @@ class QuadTask:
         if sensor_latency_steps:
             ch = dataclasses.replace(pos_p.channel, latency_steps=int(sensor_latency_steps))
             pos_p = dataclasses.replace(pos_p, channel=ch)
-        defaults = dict(wind=wind_p, position=pos_p, wind_speed_max=float(wind_speed))
+        defaults: dict[str, Any] = dict(wind=wind_p, position=pos_p, wind_speed_max=float(wind_speed))
         if scale > 2.0:  # larger vehicles: larger boxes and slower references
             defaults.update(target_box=(3.0, 3.0, 1.0), target_height=2.0, start_offset=1.0, bound=8.0,
                             track_radius=2.5, track_period=16.0, max_rate_cmd=3.0, rate_gain=10.0)
@@ -195,7 +193,7 @@ class QuadTask:
         self._params = dataclasses.replace(base, **defaults)
         self.dt = float(dt)
         self.render_spec = {"frame": "ENU", "extent": 1.5 * scale if scale < 2 else 5.0,
-                            "title": f"Quad{mode.capitalize()} ({vehicle.name})", "length": 4 * float(vehicle.arm_length)}
+                            "title": f"Quad{mode.capitalize()} ({veh.name})", "length": 4 * float(veh.arm_length)}
         # finite bounds (observations are clipped to them): position error, velocity, R, gyro range, action
         self.obs_high = np.concatenate([np.full(3, 2.0 * float(self._params.bound)), np.full(3, 60.0), np.ones(9),
                                         np.full(3, 40.0), np.ones(4), np.full(3, 10.0)]).astype(np.float32)
@@ -281,7 +279,9 @@ class QuadTask:
         direction = 2 * math.pi * wu[1]
         wind_mean = xp.stack([speed * xp.cos(direction), speed * xp.sin(direction), 0.0 * speed])
         smp.check_consumed()
-        s0 = QuadState(x=xp.zeros(13), motor=None, wind=wind_s, wind_mean=wind_mean, imu=imu_s, position=pos_s,
+        s0 = QuadState(x=xp.zeros(13),
+                       motor=None,  # type: ignore[arg-type]  # placeholder: _reference reads no motor; replaced below
+                       wind=wind_s, wind_mean=wind_mean, imu=imu_s, position=pos_s,
                        gyro=xp.zeros(3), p_meas=xp.zeros(3), waypoints=waypoints, wp_index=xp.asarray(0),
                        track_phase=track_phase, prev_action=xp.zeros(4), time=xp.asarray(0.0),
                        soc=xp.zeros((), dtype=normal.dtype) + params.battery_soc0)

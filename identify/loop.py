@@ -312,16 +312,16 @@ def run_loop(
     t_start = time.perf_counter()
     theta = model.neutral() if theta0 is None else np.asarray(theta0, dtype=float).copy()
     theta_start = theta.copy()
-    free = list(model.nominal_free if free is None else free)  # type: ignore[assignment]  # a list from here on
+    free_names: list[str] = list(model.nominal_free if free is None else free)
     folds, fold_kind = make_folds(data, cfg.folds)
     inseg = data.use
     sigma0 = channel_sigma(residuals(model, data, theta), inseg)
-    if free:
-        _say(cfg, f"fitting the nominal free parameters {free}")
-        fr = fit(model, data, theta, free, sigma=sigma0, max_nfev=cfg.max_nfev)
+    if free_names:
+        _say(cfg, f"fitting the nominal free parameters {free_names}")
+        fr = fit(model, data, theta, free_names, sigma=sigma0, max_nfev=cfg.max_nfev)
         theta = fr.theta
     ref_scale = _ref_scale(model, data, theta_start)
-    cv0 = cross_validate(model, data, theta_start, list(free), folds, sigma0, cfg.max_nfev)
+    cv0 = cross_validate(model, data, theta_start, list(free_names), folds, sigma0, cfg.max_nfev)
     err_before = error_metrics(data.y_filtered, cv0["pred"], data.channels, inseg, ref_scale)
     res0 = residuals(model, data, theta)
     diag_before = analyze_residuals(res0, data.y_filtered, data.y_filtered - res0, data.channels, data.use_segments,
@@ -335,7 +335,7 @@ def run_loop(
         it = len(iterations) + 1
         res = residuals(model, data, theta)
         sigma = channel_sigma(res, inseg)
-        cur = cross_validate(model, data, theta, free, folds, sigma, cfg.cv_nfev)
+        cur = cross_validate(model, data, theta, free_names, folds, sigma, cfg.cv_nfev)
         rows = np.concatenate([np.arange(a, b, row_step(data)) for a, b in data.segments])
         rows = rows[data.use[rows]]
         cost_full = weighted_cost(res[rows], sigma)
@@ -343,7 +343,7 @@ def run_loop(
                  if allowed is None or c.key in allowed or c.name in allowed]
         if not cands:
             break
-        scores = score_candidates(model, data, theta, free, cands, sigma)
+        scores = score_candidates(model, data, theta, free_names, cands, sigma)
         order = sorted(cands, key=lambda c: -scores.get(c.key, 0.0))
         top = [c for c in order if scores.get(c.key, 0.0) >= cfg.min_score][: cfg.screen_top]
         _say(cfg, f"iteration {it}: screened {len(cands)} candidates, best scores "
@@ -351,8 +351,8 @@ def run_loop(
         table = []
         fits = []
         for c in top:
-            fr = fit(model, data, theta, free + list(c.params), sigma=sigma, max_nfev=cfg.max_nfev)
-            cv = cross_validate(model, data, fr.theta, free + list(c.params), folds, sigma, cfg.cv_nfev)
+            fr = fit(model, data, theta, free_names + list(c.params), sigma=sigma, max_nfev=cfg.max_nfev)
+            cv = cross_validate(model, data, fr.theta, free_names + list(c.params), folds, sigma, cfg.cv_nfev)
             fits.append((c, fr, cv))
         # one effective sample count for the whole iteration (median over the candidates' fitted residuals),
         # so the information criterion compares candidates on their cost and parameter count only
@@ -411,7 +411,7 @@ def run_loop(
         c = chosen["_effect"]
         fr = chosen["_fit"]
         theta = fr.theta
-        free = free + list(c.params)
+        free_names = free_names + list(c.params)
         active.append(c.key)
         added.append({"key": c.key, "name": c.name, "effect": c, "improvement": chosen["improvement"],
                       "heldout_cost_before": chosen["heldout_cost_current"], "heldout_cost_after": chosen["heldout_cost"],
@@ -422,7 +422,7 @@ def run_loop(
                                         "significant": r["significant"]} for r in table if r is not chosen]})
         _say(cfg, f"iteration {it}: added {c.key} (held-out improvement {100 * chosen['improvement']:.1f} %)")
         if cfg.prune and len(added) >= 2:
-            theta, free, removed = _prune(model, data, theta, theta_start, free, added, folds, cfg, chosen)
+            theta, free_names, removed = _prune(model, data, theta, theta_start, free_names, added, folds, cfg, chosen)
             if removed is not None:
                 active.remove(removed["key"])
                 iterations[-1]["removed"] = {k: v for k, v in removed.items() if k != "effect"}
@@ -430,16 +430,17 @@ def run_loop(
                           f"{100 * removed['cost_change']:+.2f} % without it)")
     t_loop = time.perf_counter()
     sigma = channel_sigma(residuals(model, data, theta), inseg)
-    final = fit(model, data, theta, free, sigma=sigma, max_nfev=cfg.max_nfev) if free else fit(model, data, theta, [])
+    final = (fit(model, data, theta, free_names, sigma=sigma, max_nfev=cfg.max_nfev) if free_names
+             else fit(model, data, theta, []))
     theta = final.theta
-    cv1 = cross_validate(model, data, theta, free, folds, sigma, cfg.max_nfev)
+    cv1 = cross_validate(model, data, theta, free_names, folds, sigma, cfg.max_nfev)
     err_after = error_metrics(data.y_filtered, cv1["pred"], data.channels, inseg, ref_scale)
     res1 = residuals(model, data, theta)
     diag_after = analyze_residuals(res1, data.y_filtered, data.y_filtered - res1, data.channels, data.use_segments,
                                    data.fs, data.fc, data.regressors, ref_scale)
     unexpl = describe_unexplained(diag_after, data.channels, data.units)
     t_end = time.perf_counter()
-    return LoopResult(model, data, theta_start, theta, free, added, iterations, final, err_before, err_after,
+    return LoopResult(model, data, theta_start, theta, free_names, added, iterations, final, err_before, err_after,
                       diag_before, diag_after, unexpl, cv0["pred"], cv1["pred"], list(folds), fold_kind, sigma,
                       {"total": t_end - t_start, "selection": t_loop - t_fit, "final": t_end - t_loop}, cfg)
 

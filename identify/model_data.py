@@ -131,6 +131,11 @@ def _fft_len(n: int) -> int:
 
 
 # ------------------------------------------------------------------------------------------ model data
+def _is_scalar(x: Any) -> bool:
+    """``np.isscalar`` as a plain bool (its TypeGuard would narrow ``fc`` to types ``float()`` rejects)."""
+    return bool(np.isscalar(x))
+
+
 @dataclass(eq=False)
 class ModelData:
     """Prepared data for a model: measured channels ``y`` (N, C, raw), inputs, segment bounds, metadata.
@@ -187,14 +192,14 @@ class ModelData:
 
     def fc_of(self, j: int) -> float | None:
         """Low-pass cutoff of channel ``j`` [Hz] (None: unfiltered)."""
-        if self.fc is None or np.isscalar(self.fc):
+        if self.fc is None or _is_scalar(self.fc):
             return None if self.fc is None else float(self.fc)
         f = self.fc[j]
         return None if f is None else float(f)
 
     @property
     def fc_max(self) -> float | None:
-        if self.fc is None or np.isscalar(self.fc):
+        if self.fc is None or _is_scalar(self.fc):
             return None if self.fc is None else float(self.fc)
         vals = [f for f in self.fc if f is not None]
         return max(vals) if len(vals) == len(self.fc) else None

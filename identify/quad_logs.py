@@ -80,13 +80,17 @@ def crazyflie_data(
     g = float(p.gravity)
     has_yaw = "stateEstimate.yaw" in ds
     in_keys = ("cmd", "vbat", "vz", "h") + (("v_body",) if has_yaw else ())
-    parts_y, parts_in, segs, srcs, ts = [], {k: [] for k in in_keys}, [], [], []
+    parts_y: list[np.ndarray] = []
+    parts_in: dict[str, list[np.ndarray]] = {k: [] for k in in_keys}
+    segs: list[tuple[int, int]] = []
+    srcs: list[dict[str, Any]] = []
+    ts: list[np.ndarray] = []
     regs: dict[str, list] = {}
     off = 0
     has_v = "pm.vbat" in ds or "pm.vbatMV" in ds
-    for a, b in kept:
-        i0 = int(np.searchsorted(t, a - 1e-9))
-        i1 = int(np.searchsorted(t, b + 1e-9))
+    for t_a, t_b in kept:  # [s]
+        i0 = int(np.searchsorted(t, t_a - 1e-9))
+        i1 = int(np.searchsorted(t, t_b + 1e-9))
         sl = slice(i0, i1)
         v = np.stack([ds["stateEstimate.vx"][sl], ds["stateEstimate.vy"][sl], ds["stateEstimate.vz"][sl]], axis=1)
         acc = np.gradient(v, dt, axis=0)
@@ -132,8 +136,8 @@ def crazyflie_data(
     meta["guard_s"] = guard
     return ModelData(np.concatenate(parts_y), {k: np.concatenate(v) for k, v in parts_in.items()}, segs, rate, fc,
                      QuadModel(p).channels, units, np.concatenate(ts),
-                     {k: np.concatenate(v) for k, v in regs.items()}, srcs, None, meta,
-                     guard_mask(off, segs, int(round(guard * rate))))
+                     {k: np.concatenate(v) for k, v in regs.items()}, srcs, meta=meta,
+                     use=guard_mask(off, segs, int(round(guard * rate))))
 
 
 
@@ -223,12 +227,16 @@ def px4_data(log: Any, *, model: QuadModel | None = None, fc: Any = (2.0, 1.0, 1
     if not kept:
         raise UnusableDataError(src, f"no airborne segment (armed, not landed, motors > 0.05, height > {h_min:g} m, "
                                      f">= {min_duration:g} s)")
-    ys, ins, segs, srcs, ts = [], {k: [] for k in ("cmd", "vbat", "vz", "h") + (("v_body",) if has_vb else ())}, [], [], []
+    ys: list[np.ndarray] = []
+    ins: dict[str, list[np.ndarray]] = {k: [] for k in ("cmd", "vbat", "vz", "h") + (("v_body",) if has_vb else ())}
+    segs: list[tuple[int, int]] = []
+    srcs: list[dict[str, Any]] = []
+    ts: list[np.ndarray] = []
     regs: dict[str, list] = {}
     off = 0
-    for a, b in kept:
-        i0 = int(np.searchsorted(t, a - 1e-9))
-        i1 = int(np.searchsorted(t, b + 1e-9))
+    for t_a, t_b in kept:  # [s]
+        i0 = int(np.searchsorted(t, t_a - 1e-9))
+        i1 = int(np.searchsorted(t, t_b + 1e-9))
         sl = slice(i0, i1)
         ys.append(np.concatenate([f_meas[sl, None], mdl.measured_channels(cmd[sl])], axis=1))
         ins["cmd"].append(cmd[sl])
@@ -262,7 +270,7 @@ def px4_data(log: Any, *, model: QuadModel | None = None, fc: Any = (2.0, 1.0, 1
             "command_signal": "actuator_motors.control"}
     return ModelData(np.concatenate(ys), {k: np.concatenate(v) for k, v in ins.items()}, segs, rate, fc,
                      mdl.channels, dict(mdl.units), np.concatenate(ts), {k: np.concatenate(v) for k, v in regs.items()},
-                     srcs, None, meta, guard_mask(off, segs, int(round(guard * rate))))
+                     srcs, meta=meta, use=guard_mask(off, segs, int(round(guard * rate))))
 
 
 
@@ -302,9 +310,9 @@ def quad_state_data(X: np.ndarray, W: np.ndarray, dt: float, vbat: np.ndarray | 
     regs["height"] = X[:, 2]
     m = QuadStateModel
     return ModelData(y, inputs, [(0, n)], 1.0 / dt, fc, m.channels, dict(m.units), t, regs,
-                     [{"file": source, "t0": 0.0, "t1": float(t[-1]), "duration_s": float(n * dt)}], None,
-                     {"model": "quad", "source": source, "warnings": [], "has_vbat": vbat is not None},
-                     guard_mask(n, [(0, n)], int(round(guard / dt))))
+                     [{"file": source, "t0": 0.0, "t1": float(t[-1]), "duration_s": float(n * dt)}],
+                     meta={"model": "quad", "source": source, "warnings": [], "has_vbat": vbat is not None},
+                     use=guard_mask(n, [(0, n)], int(round(guard / dt))))
 
 
 def quad_log(X: np.ndarray, W: np.ndarray, dt: float, vbat: np.ndarray | None = None, *,

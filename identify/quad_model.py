@@ -38,7 +38,7 @@ def enable_x64() -> Any:
     """Import JAX with float64 enabled (the identification works in float64); returns the ``jax`` module."""
     import jax
 
-    if not jax.config.jax_enable_x64:
+    if not jax.config.read("jax_enable_x64"):  # read(): the attribute is dynamic, unknown to mypy
         jax.config.update("jax_enable_x64", True)
     return jax
 

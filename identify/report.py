@@ -284,7 +284,7 @@ def markdown(rep: dict[str, Any], figures: Sequence[str] = ()) -> str:
 
 
 def write_report(rep: dict[str, Any], out_dir: str | Path, result: Any = None, *, plots: bool = True,
-                 name: str = "report") -> dict[str, str]:
+                 name: str = "report") -> dict[str, Any]:
     """Write ``<name>.json`` and ``<name>.md`` (and the figures when ``result`` is given) into ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

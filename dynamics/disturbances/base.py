@@ -11,11 +11,10 @@ from typing import Any, NamedTuple, Protocol, TypeVar
 
 import numpy as np
 
-from sixdof.dynamics.backend import check_array, is_tracer, namespace
+from sixdof.dynamics.backend import Array, check_array, is_tracer, namespace
 from sixdof.dynamics.params import params_dataclass, static_field
 from sixdof.dynamics.rotations import quat_to_rotmat
 
-Array = Any
 S = TypeVar("S")
 P = TypeVar("P", contravariant=True)
 

@@ -43,11 +43,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sixdof.dynamics.backend import check_array, is_tracer, namespace
+from sixdof.dynamics.backend import Array, check_array, is_tracer, namespace
 from sixdof.dynamics.disturbances.base import DisturbanceFunctions, check_dt, check_noise
 from sixdof.dynamics.params import params_dataclass, static_field
-
-Array = Any
 
 __all__ = [
     "CURRENT_NOISE_SIZE",

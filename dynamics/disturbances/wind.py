@@ -58,11 +58,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sixdof.dynamics.backend import check_array, namespace
+from sixdof.dynamics.backend import Array, check_array, namespace
 from sixdof.dynamics.disturbances.base import DisturbanceFunctions, check_dt, check_noise
 from sixdof.dynamics.params import array_field, params_dataclass, static_field
-
-Array = Any
 
 __all__ = [
     "WIND_NOISE_SIZE",

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, NamedTuple
 
-from sixdof.dynamics.backend import check_array, namespace
+from sixdof.dynamics.backend import Array, check_array, namespace
 from sixdof.dynamics.params import params_dataclass, require_nonnegative, require_positive
 from sixdof.dynamics.sensors.base import (
     constant_size,
@@ -30,8 +30,6 @@ from sixdof.dynamics.sensors.base import (
     init_samples,
 )
 from sixdof.dynamics.sensors.depth import quantize
-
-Array = Any
 
 __all__ = [
     "BARO_NOISE_SIZE",

@@ -40,10 +40,8 @@ from typing import Any, Callable, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from sixdof.dynamics.backend import check_array, is_jax, is_tracer, namespace
+from sixdof.dynamics.backend import Array, check_array, is_jax, is_tracer, namespace
 from sixdof.dynamics.params import params_dataclass, static_field
-
-Array = Any
 
 __all__ = [
     "UNIFORM_SIZE",

@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, NamedTuple
 
-from sixdof.dynamics.backend import check_array, namespace
+from sixdof.dynamics.backend import Array, check_array, namespace
 from sixdof.dynamics.marine import GRAVITY, RHO_SEAWATER
 from sixdof.dynamics.params import params_dataclass, require_nonnegative, require_positive
 from sixdof.dynamics.sensors.base import (
@@ -32,8 +32,6 @@ from sixdof.dynamics.sensors.base import (
     check_samples,
     init_samples,
 )
-
-Array = Any
 
 __all__ = [
     "DEPTH_NOISE_SIZE",

@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, NamedTuple
 
-from sixdof.dynamics.backend import check_array, namespace
+from sixdof.dynamics.backend import Array, check_array, namespace
 from sixdof.dynamics.params import params_dataclass, require_nonnegative
 from sixdof.dynamics.sensors.base import (
     constant_size,
@@ -32,8 +32,6 @@ from sixdof.dynamics.sensors.base import (
     init_samples,
     require_positive_or_inf,
 )
-
-Array = Any
 
 __all__ = [
     "DVL_NOISE_SIZE",

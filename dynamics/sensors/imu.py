@@ -36,7 +36,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sixdof.dynamics.backend import check_array, namespace
+from sixdof.dynamics.backend import Array, check_array, namespace
 from sixdof.dynamics.params import array_field, params_dataclass, require_nonnegative
 from sixdof.dynamics.rotations import quat_to_rotmat
 from sixdof.dynamics.sensors.base import (
@@ -53,8 +53,6 @@ from sixdof.dynamics.sensors.base import (
     require_positive_or_inf,
     sample_interval,
 )
-
-Array = Any
 
 __all__ = [
     "IMU_NOISE_SIZE",

@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sixdof.dynamics.backend import check_array, namespace
+from sixdof.dynamics.backend import Array, check_array, namespace
 from sixdof.dynamics.params import array_field, params_dataclass, require_nonnegative
 from sixdof.dynamics.rotations import quat_to_euler, quat_to_rotmat
 from sixdof.dynamics.sensors.base import (
@@ -42,8 +42,6 @@ from sixdof.dynamics.sensors.base import (
     init_samples,
     require_positive_or_inf,
 )
-
-Array = Any
 
 __all__ = [
     "MAG_NOISE_SIZE",

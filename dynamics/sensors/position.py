@@ -22,7 +22,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sixdof.dynamics.backend import check_array, namespace
+from sixdof.dynamics.backend import Array, check_array, namespace
 from sixdof.dynamics.params import array_field, params_dataclass, require_nonnegative
 from sixdof.dynamics.sensors.base import (
     constant_size,
@@ -37,8 +37,6 @@ from sixdof.dynamics.sensors.base import (
     init_samples,
     require_positive_or_inf,
 )
-
-Array = Any
 
 __all__ = [
     "POSITION_NOISE_SIZE",
