@@ -38,6 +38,12 @@ model to ``|delta| <= delta_max`` and ``|n| <= n_max``. Sign conventions (Fossen
   negative pitch moment M: the nose goes down (q < 0, pitch angle decreases, the vehicle dives);
 * positive ``n`` gives forward thrust (+x).
 
+Identifiable effects: ``AUVParams.effects`` (name -> array, :data:`~sixdof.dynamics.marine_effects.AUV_EFFECTS`,
+absent = neutral and free), applied here: constants (buoyancy_offset, cg/cb_offset, added_mass_scale,
+damping_*_scale, hull_lift_scale, fin_effectiveness) in :func:`auv_constants`, the controls (saturation, then
+fin dead_band and propeller_factor as sqrt(k) n) in :func:`control_inputs`, current_ned added to the caller's
+current. :func:`auv_step` computes the constants once per call (or takes ``consts``) for all stages/substeps.
+
 State (13): ``[x_n, y_n, z_n (m, NED), q_w, q_x, q_y, q_z, u, v, w (m/s, body, earth-relative), p, q, r
 (rad/s, body)]``. Ocean current: NED velocity ``v_c_n`` [m/s] and its time derivative ``a_c_n`` [m/s^2]
 (irrotational, Fossen eq. 10.11 via :func:`sixdof.dynamics.marine.current_in_body`).
@@ -66,14 +72,22 @@ References:
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from typing import Any
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
 from sixdof.dynamics import marine
 from sixdof.dynamics.backend import check_array, namespace
-from sixdof.dynamics.integrators import integrate
+from sixdof.dynamics.effects import make_effects
+from sixdof.dynamics.marine_effects import (
+    AUV_EFFECTS,
+    apply_actuator_effects,
+    check_marine_effects,
+    effects_of,
+    with_current_offset,
+)
 from sixdof.dynamics.params import (
     array_field,
     params_dataclass,
@@ -90,6 +104,8 @@ __all__ = [
     "CONTROL_SIZE",
     "DEFAULT_DT",
     "AUVParams",
+    "AUVConstants",
+    "AUV_EFFECTS",
     "REMUS100Params",
     "remus100",
     "spheroid_added_mass",
@@ -97,6 +113,8 @@ __all__ = [
     "added_mass_matrix",
     "mass_matrix",
     "saturate",
+    "auv_constants",
+    "control_inputs",
     "auv_forces",
     "auv_derivative",
     "auv_step",
@@ -251,6 +269,12 @@ class AUVParams:
     KQ_0: float = KQ_0  # -
     KQ_max: float = KQ_MAX  # -
     prop_torque_scale: float = PROP_TORQUE_SCALE  # -, roll moment = scale * rho D^5 K_Q |n| n
+    # identifiable effects, name -> array (absent = neutral): see sixdof.dynamics.marine_effects.AUV_EFFECTS
+    effects: dict = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.effects, Mapping):
+            object.__setattr__(self, "effects", make_effects(AUV_EFFECTS, self.effects))
 
     @property
     def W(self) -> Any:
@@ -263,6 +287,8 @@ class AUVParams:
         return self.rho * self.gravity * self.volume
 
     def validate(self) -> None:
+        if isinstance(self.effects, Mapping):
+            check_marine_effects(AUV_EFFECTS, self.effects)
         for name, unit in (
             ("mass", "kg"),
             ("volume", "m^3"),
@@ -328,21 +354,77 @@ def remus100() -> AUVParams:
 # --- model terms ---------------------------------------------------------------------------------------------
 
 
+def _mass_terms(params: AUVParams, xp: Any) -> tuple[Array, Array, Array, Array]:
+    """(M_RB, M_A, r_g, r_b) with the cg_offset, cb_offset and added_mass_scale effects applied."""
+    eff = effects_of(params)
+    r_g, r_b = xp.asarray(params.r_g), xp.asarray(params.r_b)
+    if "cg_offset" in eff:
+        r_g = r_g + xp.asarray(eff["cg_offset"])
+    if "cb_offset" in eff:
+        r_b = r_b + xp.asarray(eff["cb_offset"])
+    M_A = xp.asarray(params.M_A)
+    if "added_mass_scale" in eff:
+        M_A = M_A * eff["added_mass_scale"]
+    M_RB, M_A = marine.mass_matrices(params.mass, r_g, xp.asarray(params.I_g), M_A)
+    return M_RB, M_A, r_g, r_b
+
+
 def rigid_body_mass_matrix(params: AUVParams) -> Array:
-    """M_RB (6x6) about the CO (Fossen eq. 3.44) [kg, kg m, kg m^2]."""
-    xp = namespace(params)
-    return marine.rigid_body_mass_matrix(params.mass, xp.asarray(params.r_g), xp.asarray(params.I_g))
+    """M_RB (6x6) about the CO (Fossen eq. 3.44) [kg, kg m, kg m^2] (cg_offset effect applied)."""
+    return _mass_terms(params, namespace(params))[0]
 
 
 def added_mass_matrix(params: AUVParams) -> Array:
-    """M_A (6x6) about the CO [kg, kg m, kg m^2]."""
-    xp = namespace(params)
-    return xp.asarray(params.M_A)
+    """M_A (6x6) about the CO [kg, kg m, kg m^2] (added_mass_scale effect applied)."""
+    return _mass_terms(params, namespace(params))[1]
 
 
 def mass_matrix(params: AUVParams) -> Array:
-    """Total mass matrix M = M_RB + M_A (6x6) about the CO."""
-    return rigid_body_mass_matrix(params) + added_mass_matrix(params)
+    """Total mass matrix M = M_RB + M_A (6x6) about the CO (:func:`sixdof.dynamics.marine.mass_matrix`)."""
+    M_RB, M_A, _, _ = _mass_terms(params, namespace(params))
+    return M_RB + M_A
+
+
+class AUVConstants(NamedTuple):
+    """State-independent terms of the AUV model for one parameter set, effects applied (:func:`auv_constants`;
+    computed once per :func:`auv_step` call and reused in every RK4 stage and substep)."""
+
+    M_RB: Array  # (6, 6)
+    M_A: Array  # (6, 6)
+    M_inv: Array  # (6, 6) (M_RB + M_A)^-1
+    W: Array  # N
+    B: Array  # N
+    r_g: Array  # (3,) m
+    r_b: Array  # (3,) m
+    D_lin: Array  # (6,)
+    D_quad: Array  # (6,)
+    crossflow_cd: Array  # -
+    hull_cd0: Array  # -
+    hull_cl_alpha: Array  # 1/rad
+    fin_lift: Any  # None or (2,) lift scales of the rudder and stern-plane pairs
+
+
+def auv_constants(params: AUVParams, xp: Any = None) -> AUVConstants:
+    """M, M^-1, W, B, r_g, r_b and the hull coefficients of ``params`` with the effects of ``params.effects``
+    (buoyancy_offset, cg/cb_offset, added_mass_scale, damping_*_scale, hull_lift_scale, fin_effectiveness)."""
+    xp = namespace(params) if xp is None else xp
+    eff = effects_of(params)
+    M_RB, M_A, r_g, r_b = _mass_terms(params, xp)
+    D_lin, D_quad = xp.asarray(params.D_lin), xp.asarray(params.D_quad)
+    cd_c, cd0, cla = params.crossflow_cd, params.hull_cd0, params.hull_cl_alpha
+    if "damping_linear_scale" in eff:
+        D_lin = D_lin * eff["damping_linear_scale"]
+    if "damping_quadratic_scale" in eff:
+        s = eff["damping_quadratic_scale"]
+        D_quad, cd_c, cd0 = D_quad * s, cd_c * s, cd0 * s
+    if "hull_lift_scale" in eff:
+        cla = cla * eff["hull_lift_scale"]
+    B = params.B
+    if "buoyancy_offset" in eff:
+        B = B + eff["buoyancy_offset"]
+    fin = xp.asarray(eff["fin_effectiveness"]) if "fin_effectiveness" in eff else None
+    return AUVConstants(M_RB, M_A, xp.linalg.inv(M_RB + M_A), params.W, B, r_g, r_b, D_lin, D_quad, cd_c, cd0,
+                        cla, fin)
 
 
 def saturate(u: Array, params: AUVParams) -> Array:
@@ -350,6 +432,12 @@ def saturate(u: Array, params: AUVParams) -> Array:
     xp = namespace(u, params)
     dm, nm = params.delta_max, params.n_max
     return xp.stack([xp.clip(u[0], -dm, dm), xp.clip(u[1], -dm, dm), xp.clip(u[2], -nm, nm)])
+
+
+def control_inputs(u: Array, params: AUVParams) -> Array:
+    """The controls the model uses: saturated (:func:`saturate`), then the fin dead band and the propeller
+    factor (:func:`~sixdof.dynamics.marine_effects.apply_actuator_effects`)."""
+    return apply_actuator_effects(saturate(u, params), params)
 
 
 def _norm(*c: Array) -> Array:
@@ -373,12 +461,14 @@ def _local_velocity(xp: Any, nu_r: Array, r: Array) -> Array:
     return nu_r[:3] + _cross(xp, nu_r[3:], r)
 
 
-def _fin_force(u_f: Array, c_f: Array, delta: Array, area: Array, params: AUVParams) -> tuple[Array, Array]:
+def _fin_force(u_f: Array, c_f: Array, delta: Array, area: Array, params: AUVParams,
+               lift_scale: Array | None = None) -> tuple[Array, Array]:
     """Axial and cross force [N] of a fin pair seeing the relative flow (u_f, c_f) at deflection delta.
 
     alpha_e = atan2(c_f, u_f) + delta; lift 1/2 rho A U^2 C_L along (c_f, -u_f)/U (perpendicular to the local
-    velocity), drag 1/2 rho A U^2 C_D along -(u_f, c_f)/U, C_L = C_L_alpha sin(a) cos(a), C_D = C_D0 +
-    C_D2 sin^2(a). Written with U sin(a), U cos(a) so it is polynomial over U (smooth for any flow direction).
+    velocity), drag 1/2 rho A U^2 C_D along -(u_f, c_f)/U, C_L = k C_L_alpha sin(a) cos(a) (k = ``lift_scale``,
+    the fin_effectiveness effect; 1 when None), C_D = C_D0 + C_D2 sin^2(a). Written with U sin(a), U cos(a)
+    so it is polynomial over U (smooth for any flow direction).
     """
     xp = namespace(u_f, c_f, delta, area)
     cd, sd = xp.cos(delta), xp.sin(delta)
@@ -386,6 +476,8 @@ def _fin_force(u_f: Array, c_f: Array, delta: Array, area: Array, params: AUVPar
     c = u_f * cd - c_f * sd  # U cos(alpha_e)
     U2 = u_f * u_f + c_f * c_f
     lift_u2 = params.fin_cl_alpha * s * c  # C_L U^2
+    if lift_scale is not None:
+        lift_u2 = lift_scale * lift_u2
     drag_u2 = params.fin_cd0 * U2 + params.fin_cd2 * s * s  # C_D U^2
     k = 0.5 * params.rho * area / _norm(u_f, c_f)
     return k * (lift_u2 * c_f - drag_u2 * u_f), k * (-lift_u2 * u_f - drag_u2 * c_f)
@@ -411,7 +503,7 @@ def _propeller(n_rpm: Array, u_r: Array, params: AUVParams) -> tuple[Array, Arra
     return (1.0 - params.thrust_deduction) * T, params.prop_torque_scale * Q
 
 
-def _crossflow(nu_r: Array, params: AUVParams) -> Array:
+def _crossflow(nu_r: Array, params: AUVParams, crossflow_cd: Array) -> Array:
     """Hull cross-flow drag wrench (force [N], moment [N m]) by strip integration over x in [-L/2, L/2]."""
     xp = namespace(nu_r, params)
     n = int(params.n_strips)
@@ -420,14 +512,14 @@ def _crossflow(nu_r: Array, params: AUVParams) -> Array:
     v_loc = nu_r[1] + x * nu_r[5]  # v + x r
     w_loc = nu_r[2] - x * nu_r[4]  # w - x q
     speed = _norm(v_loc, w_loc)
-    k = -0.5 * params.rho * params.crossflow_cd * params.diameter * dx
+    k = -0.5 * params.rho * crossflow_cd * params.diameter * dx
     fy = k * speed * v_loc
     fz = k * speed * w_loc
     zero = xp.zeros_like(nu_r[0])
     return xp.stack([zero, xp.sum(fy), xp.sum(fz), zero, -xp.sum(x * fz), xp.sum(x * fy)])
 
 
-def _hull_lift_drag(nu_r: Array, params: AUVParams) -> Array:
+def _hull_lift_drag(nu_r: Array, params: AUVParams, hull_cd0: Array, hull_cl_alpha: Array) -> Array:
     """Hull lift and drag wrench at r_cp: lift perpendicular to the local velocity V in the plane of (e_x, V),
     C_L = C_L_alpha sin(alpha) cos(alpha), C_D = C_D0 + k_i C_L^2, alpha = angle between e_x and V."""
     xp = namespace(nu_r, params)
@@ -438,38 +530,31 @@ def _hull_lift_drag(nu_r: Array, params: AUVParams) -> Array:
     U = _norm(u, v, w)
     q = 0.5 * params.rho * params.hull_area
     # lift = q C_L U^2 * (s^2, -u v, -u w) / (U s) with C_L U^2 = C_L_alpha u s  ->  q C_L_alpha u / U * (...)
-    kl = q * params.hull_cl_alpha * u / U
+    kl = q * hull_cl_alpha * u / U
     lift = xp.stack([kl * s2, -kl * u * v, -kl * u * w])
-    cl = params.hull_cl_alpha * u * xp.sqrt(s2 + _EPS_SPEED**2) / (U * U)  # C_L (regularised)
-    drag = -q * (params.hull_cd0 + params.hull_cd_induced * cl * cl) * U * V
+    cl = hull_cl_alpha * u * xp.sqrt(s2 + _EPS_SPEED**2) / (U * U)  # C_L (regularised)
+    drag = -q * (hull_cd0 + params.hull_cd_induced * cl * cl) * U * V
     return _wrench(xp, r, lift + drag)
 
 
-def _matrices(params: AUVParams) -> tuple[Array, Array, Array]:
-    """(M_RB, M_A, M^-1), computed once per step (they depend on the parameters only)."""
-    M_RB = rigid_body_mass_matrix(params)
-    M_A = added_mass_matrix(params)
-    xp = namespace(M_RB, M_A)
-    return M_RB, M_A, xp.linalg.inv(M_RB + M_A)
-
-
-def _terms(x: Array, u: Array, params: AUVParams, v_c_n: Array, a_c_n: Array) -> dict[str, Array]:
+def _terms(x: Array, u: Array, params: AUVParams, v_c_n: Array, a_c_n: Array, c: AUVConstants) -> dict[str, Array]:
+    """Force terms for controls u (raw; saturated and effected here) and the total current v_c_n."""
     xp = namespace(x, u, params, v_c_n, a_c_n)
     q = x[3:7]
     nu = x[7:13]
     nu_c, nu_c_dot = marine.current_in_body(q, nu[3:], v_c_n, a_c_n)
     nu_r = nu - nu_c
-    us = saturate(u, params)
+    us = control_inputs(u, params)
     delta_r, delta_s, n = us[0], us[1], us[2]
 
     # hull: linear (faded) + quadratic damping, lift/drag, cross-flow drag (as D(nu_r) nu_r, i.e. resisting)
     U_r = _norm(nu_r[0], nu_r[1], nu_r[2])
     fade = xp.exp(-params.lin_damping_fade * U_r)
     one = xp.ones_like(fade)
-    d_lin = xp.asarray(params.D_lin) * xp.stack([fade, fade, fade, one, one, one])
-    linear = d_lin * nu_r + xp.asarray(params.D_quad) * xp.abs(nu_r) * nu_r
-    hull = _hull_lift_drag(nu_r, params)
-    cross = _crossflow(nu_r, params)
+    d_lin = c.D_lin * xp.stack([fade, fade, fade, one, one, one])
+    linear = d_lin * nu_r + c.D_quad * xp.abs(nu_r) * nu_r
+    hull = _hull_lift_drag(nu_r, params, c.hull_cd0, c.hull_cl_alpha)
+    cross = _crossflow(nu_r, params, c.crossflow_cd)
     damping = linear - hull - cross
 
     # fins at the local relative velocity
@@ -478,8 +563,9 @@ def _terms(x: Array, u: Array, params: AUVParams, v_c_n: Array, a_c_n: Array) ->
     vr = _local_velocity(xp, nu_r, r_r)
     vs = _local_velocity(xp, nu_r, r_s)
     zero = xp.zeros_like(nu_r[0])
-    fx_r, fy_r = _fin_force(vr[0], vr[1], delta_r, params.rudder_area, params)
-    fx_s, fz_s = _fin_force(vs[0], vs[2], delta_s, params.stern_area, params)
+    k_r, k_s = (None, None) if c.fin_lift is None else (c.fin_lift[0], c.fin_lift[1])
+    fx_r, fy_r = _fin_force(vr[0], vr[1], delta_r, params.rudder_area, params, k_r)
+    fx_s, fz_s = _fin_force(vs[0], vs[2], delta_s, params.stern_area, params, k_s)
     tau_rudder = _wrench(xp, r_r, xp.stack([fx_r, fy_r, zero]))
     tau_stern = _wrench(xp, r_s, xp.stack([fx_s, zero, fz_s]))
     tau_fins = tau_rudder + tau_stern
@@ -487,7 +573,7 @@ def _terms(x: Array, u: Array, params: AUVParams, v_c_n: Array, a_c_n: Array) ->
     thrust, torque = _propeller(n, nu_r[0], params)
     tau_prop = xp.stack([thrust, zero, zero, torque, zero, zero])
 
-    g_eta = marine.restoring_forces(q, params.W, params.B, xp.asarray(params.r_g), xp.asarray(params.r_b))
+    g_eta = marine.restoring_forces(q, c.W, c.B, c.r_g, c.r_b)
     return {
         "nu_c": nu_c,
         "nu_c_dot": nu_c_dot,
@@ -505,12 +591,12 @@ def _terms(x: Array, u: Array, params: AUVParams, v_c_n: Array, a_c_n: Array) ->
     }
 
 
-def _derivative(x: Array, u: Array, params: AUVParams, v_c_n: Array, a_c_n: Array,
-                mats: tuple[Array, Array, Array] | None = None) -> Array:
-    M_RB, M_A, M_inv = _matrices(params) if mats is None else mats
-    t = _terms(x, u, params, v_c_n, a_c_n)
+def _derivative_consts(x: Array, u: Array, params: AUVParams, v_c_n: Array, a_c_n: Array,
+                       c: AUVConstants) -> Array:
+    t = _terms(x, u, params, v_c_n, a_c_n, c)
     return marine.marine_derivative(
-        x, t["tau_fins"] + t["tau_prop"], M_RB, M_A, t["damping"], t["restoring"], t["nu_c"], t["nu_c_dot"], M_inv
+        x, t["tau_fins"] + t["tau_prop"], c.M_RB, c.M_A, t["damping"], t["restoring"], t["nu_c"], t["nu_c_dot"],
+        c.M_inv,
     )
 
 
@@ -519,7 +605,10 @@ def _zeros3_like(x: Array) -> Array:
     return xp.zeros(3, dtype=x.dtype)
 
 
-def _check_inputs(x: Array, u: Array, v_c_n: Array | None, a_c_n: Array | None) -> tuple[Array, ...]:
+def _check_inputs(x: Array, u: Array, v_c_n: Array | None, a_c_n: Array | None,
+                  check: bool = True) -> tuple[Array, ...]:
+    if not check:
+        return (x, u, _zeros3_like(x) if v_c_n is None else v_c_n, _zeros3_like(x) if a_c_n is None else a_c_n)
     x = check_array("x", x, (STATE_SIZE,))
     u = check_array("u", u, (CONTROL_SIZE,))
     v_c_n = _zeros3_like(x) if v_c_n is None else check_array("v_c_n", v_c_n, (3,))
@@ -528,37 +617,43 @@ def _check_inputs(x: Array, u: Array, v_c_n: Array | None, a_c_n: Array | None) 
 
 
 def auv_forces(x: Array, u: Array, params: AUVParams, v_c_n: Array | None = None) -> dict[str, Array]:
-    """Diagnostic force terms (body FRD 6-vectors [N, N m] unless noted) for state x, controls u, current v_c_n.
+    """Diagnostic force terms (body FRD 6-vectors [N, N m] unless noted) for state x, controls u, current v_c_n
+    (the ``current_ned`` effect is added), effects of ``params.effects`` applied.
 
     Keys: ``tau_fins`` (= ``tau_rudder`` + ``tau_stern``), ``tau_prop`` (thrust, roll moment), ``damping``
     (hull D(nu_r) nu_r = ``linear_damping`` - ``hull_lift_drag`` - ``crossflow``; resisting sign),
     ``restoring`` (g(eta)), ``coriolis_rb`` (C_RB(nu) nu), ``coriolis_a`` (C_A(nu_r) nu_r), ``nu_r`` (6),
-    ``u_sat`` (3, saturated controls) and ``nu_dot`` (6, body accelerations for a steady current, a_c_n = 0).
+    ``u_sat`` (3, saturated controls after the actuator effects) and ``nu_dot`` (6, body accelerations for a
+    steady current, a_c_n = 0).
     ``M nu_dot = tau_fins + tau_prop - coriolis_rb - coriolis_a - damping - restoring + M_A nu_c_dot``.
     """
     x, u, v_c_n, a_c_n = _check_inputs(x, u, v_c_n, None)
-    t = _terms(x, u, params, v_c_n, a_c_n)
-    M_RB, M_A = rigid_body_mass_matrix(params), added_mass_matrix(params)
-    xp = namespace(M_RB, x)
+    xp = namespace(x, u, params, v_c_n)
+    c = auv_constants(params, xp)
+    t = _terms(x, u, params, with_current_offset(v_c_n, params), a_c_n, c)
     nu = x[7:13]
-    c_rb = marine.coriolis_from_mass(M_RB, nu) @ nu
-    c_a = marine.coriolis_from_mass(M_A, t["nu_r"]) @ t["nu_r"]
-    rhs = t["tau_fins"] + t["tau_prop"] - c_rb - c_a - t["damping"] - t["restoring"] + M_A @ t["nu_c_dot"]
+    c_rb = marine.coriolis_from_mass(c.M_RB, nu) @ nu
+    c_a = marine.coriolis_from_mass(c.M_A, t["nu_r"]) @ t["nu_r"]
+    rhs = t["tau_fins"] + t["tau_prop"] - c_rb - c_a - t["damping"] - t["restoring"] + c.M_A @ t["nu_c_dot"]
     out = {k: t[k] for k in ("tau_fins", "tau_rudder", "tau_stern", "tau_prop", "damping", "linear_damping",
                               "hull_lift_drag", "crossflow", "restoring", "nu_r", "u_sat")}
     out["coriolis_rb"] = c_rb
     out["coriolis_a"] = c_a
-    out["nu_dot"] = xp.linalg.solve(M_RB + M_A, rhs)
+    out["nu_dot"] = xp.linalg.solve(c.M_RB + c.M_A, rhs)
     return out
 
 
 def auv_derivative(
-    x: Array, u: Array, params: AUVParams, v_c_n: Array | None = None, a_c_n: Array | None = None
+    x: Array, u: Array, params: AUVParams, v_c_n: Array | None = None, a_c_n: Array | None = None,
+    consts: AUVConstants | None = None,
 ) -> Array:
     """State derivative (13) for controls u = [delta_r rad, delta_s rad, n rpm] and an NED current
-    v_c_n [m/s] with time derivative a_c_n [m/s^2] (``None`` = still water)."""
+    v_c_n [m/s] with time derivative a_c_n [m/s^2] (``None`` = still water), with the effects of
+    ``params.effects`` (the ``current_ned`` effect is added to v_c_n; the controls are saturated, then the
+    actuator effects act). ``consts``: :func:`auv_constants` of ``params``, if the caller has them."""
     x, u, v_c_n, a_c_n = _check_inputs(x, u, v_c_n, a_c_n)
-    return _derivative(x, u, params, v_c_n, a_c_n)
+    c = auv_constants(params, namespace(x, u, params, v_c_n, a_c_n)) if consts is None else consts
+    return _derivative_consts(x, u, params, with_current_offset(v_c_n, params), a_c_n, c)
 
 
 def auv_step(
@@ -569,16 +664,30 @@ def auv_step(
     v_c_n: Array | None = None,
     a_c_n: Array | None = None,
     substeps: int = 1,
+    consts: AUVConstants | None = None,
+    check: bool = True,
+    finite_guard: bool = False,
 ) -> Array:
     """Advance the 13-state by dt [s] with RK4 (``substeps`` equal steps), controls and current held constant.
 
-    The quaternion is renormalised after each step. ``DEFAULT_DT`` = 0.02 s is the recommended step. The
-    current v_c_n [m/s] and its derivative a_c_n [m/s^2] are held over the step (pass the values at its start).
+    Effects of ``params.effects`` act as in :func:`auv_derivative`. The constants (:func:`auv_constants`, or
+    ``consts``) are computed once and reused in every stage and substep; under JAX the substeps and stages are
+    ``lax.fori_loop``s. The quaternion is renormalised after each step. The current v_c_n [m/s] and its
+    derivative a_c_n [m/s^2] are held over the step (pass the values at its start). ``check=False`` skips the
+    input validation; ``finite_guard=True`` replaces non-finite stage values by 1e3 (for callers such as the
+    envs that detect divergence themselves). ``DEFAULT_DT`` = 0.02 s is the recommended step.
     """
-    x, u, v_c_n, a_c_n = _check_inputs(x, u, v_c_n, a_c_n)
-    if isinstance(dt, (int, float)) and not (math.isfinite(dt) and dt > 0):
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        raise ValueError(f"substeps must be an int >= 1, got {substeps!r}")
+    x, u, v_c_n, a_c_n = _check_inputs(x, u, v_c_n, a_c_n, check)
+    if check and isinstance(dt, (int, float)) and not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be positive and finite, got {dt}")
-    mats = _matrices(params)
-    return integrate(
-        _derivative, x, dt, u, params, v_c_n, a_c_n, mats, substeps=substeps, normalize=marine.normalize_state
-    )
+    xp = namespace(x, u, params, v_c_n, a_c_n)
+    c = auv_constants(params, xp) if consts is None else consts
+    args = (u, params, with_current_offset(v_c_n, params), a_c_n, c)
+    h = dt / substeps
+
+    def sub(j: Any, y: Array) -> Array:
+        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, args, xp, finite_guard))
+
+    return sub(0, x) if substeps == 1 else marine.fori(int(substeps), sub, x, xp)

@@ -37,6 +37,8 @@ __all__ = [
     "GRAVITY",
     "RHO_SEAWATER",
     "rigid_body_mass_matrix",
+    "mass_matrices",
+    "mass_matrix",
     "coriolis_from_mass",
     "restoring_forces",
     "current_in_body",
@@ -44,6 +46,8 @@ __all__ = [
     "normalize_state",
     "kinetic_energy",
     "make_state",
+    "fori",
+    "rk4",
 ]
 
 
@@ -59,6 +63,22 @@ def rigid_body_mass_matrix(m: float, r_g: Array, I_g: Array) -> np.ndarray:
     top = xp.concatenate([m * xp.eye(3), -m * S], axis=1)
     bottom = xp.concatenate([m * S, I_o], axis=1)
     return xp.concatenate([top, bottom], axis=0)
+
+
+def mass_matrices(m: Any, r_g: Array, I_g: Array, M_A: Array) -> tuple[Array, Array]:
+    """(M_RB, M_A) about the CO [kg, kg m, kg m^2]: M_RB by Fossen eq. 3.44 (CG at ``r_g`` [m, body],
+    inertia ``I_g`` (3x3) about the CG); ``M_A`` is a 6x6 added-mass matrix or its diagonal (6,)."""
+    xp = namespace(r_g, I_g, M_A)
+    M_A = xp.asarray(M_A)
+    if M_A.ndim == 1:
+        M_A = xp.diag(M_A)
+    return rigid_body_mass_matrix(m, r_g, I_g), M_A
+
+
+def mass_matrix(m: Any, r_g: Array, I_g: Array, M_A: Array) -> Array:
+    """Total mass matrix M = M_RB + M_A (6x6) about the CO (the one definition for the AUV and the ROV)."""
+    M_RB, M_A = mass_matrices(m, r_g, I_g, M_A)
+    return M_RB + M_A
 
 
 def coriolis_from_mass(M: Array, nu: Array) -> Array:
@@ -160,3 +180,42 @@ def make_state(
 
     q = euler_to_quat(*np.asarray(euler, dtype=np.float64))
     return np.concatenate([np.asarray(position_ned, float), q, np.asarray(nu, float)])
+
+
+def fori(n: int, body: Any, carry: Any, xp: Any) -> Any:
+    """``for j in range(n): carry = body(j, carry)``; a ``lax.fori_loop`` under JAX (one traced body, so a
+    jitted step compiles the body once instead of ``n`` unrolled copies)."""
+    if xp is not np:
+        import jax
+
+        return jax.lax.fori_loop(0, n, body, carry)
+    for j in range(n):
+        carry = body(j, carry)
+    return carry
+
+
+_RK4_C = (0.0, 0.5, 0.5, 1.0)  # classical RK4 nodes
+_RK4_B = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)  # and weights
+
+
+def rk4(f: Any, x: Array, h: Any, args: tuple, xp: Any, finite_guard: bool = False) -> Array:
+    """One classical RK4 step ``x + h sum_i b_i k_i`` of ``x_dot = f(x, *args)`` (args held), written as a
+    loop over the four stages (:func:`fori`: JAX traces the derivative once instead of four times).
+
+    ``finite_guard``: non-finite stage inputs and results are replaced by 1e3, so that a blown-up state never
+    raises inside numpy (the caller detects divergence itself)."""
+    c = xp.asarray(_RK4_C, dtype=x.dtype) if xp is not np else _RK4_C
+    b = xp.asarray(_RK4_B, dtype=x.dtype) if xp is not np else _RK4_B
+
+    def stage(i, carry):
+        k, acc = carry
+        xs = x + (c[i] * h) * k
+        if finite_guard:
+            xs = xp.where(xp.isfinite(xs), xs, 1e3)
+        k = f(xs, *args)
+        return k, acc + b[i] * k
+
+    zero = xp.zeros_like(x)
+    _, acc = fori(4, stage, (zero, zero), xp)
+    x = x + h * acc
+    return xp.where(xp.isfinite(x), x, 1e3) if finite_guard else x

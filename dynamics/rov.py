@@ -14,6 +14,12 @@ position ``r_i`` [m] and unit thrust direction ``d_i`` in body FRD (:func:`alloc
 State (13): ``[x_n, y_n, z_n (m, NED), q_w, q_x, q_y, q_z, u, v, w (m/s, body, earth-relative), p, q, r
 (rad/s, body)]`` (:data:`sixdof.dynamics.marine.STATE_SIZE`); control (8): thruster forces [N].
 
+Identifiable effects: ``ROVParams.effects`` (name -> array, :data:`~sixdof.dynamics.marine_effects.ROV_EFFECTS`,
+absent = neutral and free). The physical ones act here: constants (buoyancy_offset, cg/cb_offset,
+added_mass_scale, damping_*_scale) in :func:`rov_constants`, the thrusters (saturation, then dead_band and
+thrust_factor) in :func:`thruster_forces`, current_ned added to the caller's current. :func:`rov_step`
+computes the constants once per call (or takes ``consts``) and reuses them in every RK4 stage and substep.
+
 Parameters: von Benzon, Sorensen, Uth, Jouffroy, Liniger, Pedersen, "An Open-Source Benchmark Simulator:
 Control of a BlueROV2 Underwater Robot", J. Mar. Sci. Eng. 2022, 10(12), 1898, Table A1 (BlueROV2 Heavy):
 mass 13.5 kg, displaced volume 0.0134 m^3, inertia diag(0.26, 0.23, 0.37) kg m^2, CG at the origin, CB
@@ -43,15 +49,23 @@ accurate (local error ~ (lambda dt)^5 / 120 < 1e-3; checked in tests/test_rov.py
 
 from __future__ import annotations
 
-from typing import Any
+import dataclasses
+import math
+from typing import Any, Mapping, NamedTuple
 
 import numpy as np
 
 from sixdof.dynamics import marine
 from sixdof.dynamics.backend import check_array, namespace
-from sixdof.dynamics.integrators import integrate
+from sixdof.dynamics.effects import make_effects
+from sixdof.dynamics.marine_effects import (
+    ROV_EFFECTS,
+    apply_actuator_effects,
+    check_marine_effects,
+    effects_of,
+    with_current_offset,
+)
 from sixdof.dynamics.params import array_field, params_dataclass, require_positive, require_spd
-from sixdof.dynamics.rotations import skew
 
 Array = Any
 
@@ -64,11 +78,15 @@ __all__ = [
     "THRUSTER_POSITIONS",
     "THRUSTER_DIRECTIONS",
     "ROVParams",
+    "ROVConstants",
+    "ROV_EFFECTS",
     "bluerov2_heavy",
+    "rov_constants",
     "mass_matrix",
     "allocation_matrix",
     "allocate",
     "saturate",
+    "thruster_forces",
     "command_to_thrust",
     "rov_forces",
     "rov_derivative",
@@ -148,8 +166,16 @@ class ROVParams:
     thruster_directions: Any = array_field(THRUSTER_DIRECTIONS)  # 8x3 unit vectors, body FRD
     thrust_max: Any = array_field((T200_MAX_FORWARD_16V,) * N_THRUSTERS)  # 8, N (>= 0)
     thrust_min: Any = array_field((T200_MAX_REVERSE_16V,) * N_THRUSTERS)  # 8, N (<= 0)
+    # identifiable effects, name -> array (absent = neutral): see sixdof.dynamics.marine_effects.ROV_EFFECTS
+    effects: dict = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.effects, Mapping):
+            object.__setattr__(self, "effects", make_effects(ROV_EFFECTS, self.effects))
 
     def validate(self) -> None:
+        if isinstance(self.effects, Mapping):
+            check_marine_effects(ROV_EFFECTS, self.effects)
         require_positive("mass", self.mass, "kg")
         require_positive("W", self.W, "N")
         require_positive("B", self.B, "N")
@@ -215,23 +241,62 @@ def bluerov2_heavy(water_density: float = marine.RHO_SEAWATER, gravity: float = 
 # --- model terms --------------------------------------------------------------------------------------------
 
 
-def _mass_matrices(params: ROVParams, xp: Any = None) -> tuple[Array, Array]:
-    """(M_RB, M_A) about the CO (Fossen eq. 3.44; diagonal added mass, Fossen eq. 6.43)."""
+class ROVConstants(NamedTuple):
+    """State-independent terms of the ROV model for one parameter set, effects applied
+    (:func:`rov_constants`; computed once per call of :func:`rov_step` and reused in every RK4 stage)."""
+
+    M_RB: Array  # (6, 6) rigid-body mass matrix about the CO (CG at r_g)
+    M_A: Array  # (6, 6) added mass (diagonal)
+    M_inv: Array  # (6, 6) (M_RB + M_A)^-1
+    B_T: Array  # (6, 8) thrust allocation matrix
+    d_lin: Array  # (6,) linear damping
+    d_quad: Array  # (6,) quadratic damping
+    W: Array  # N, weight
+    B: Array  # N, buoyancy
+    r_g: Array  # (3,) m, CG
+    r_b: Array  # (3,) m, CB
+    t_min: Array  # (8,) N
+    t_max: Array  # (8,) N
+
+
+def rov_constants(params: ROVParams, xp: Any = None) -> ROVConstants:
+    """M, M^-1, B_T, damping vectors, W, B, r_g, r_b of ``params`` with the effects of ``params.effects``
+    (buoyancy_offset, cg_offset, cb_offset, added_mass_scale, damping_*_scale) applied."""
     xp = namespace(params) if xp is None else xp
-    r_g = xp.asarray(params.r_g)
-    S = skew(r_g)
-    m = params.mass
-    I_o = xp.asarray(params.inertia) - m * (S @ S)  # parallel axes theorem (Fossen eq. 3.37)
-    top = xp.concatenate([m * xp.eye(3), -m * S], axis=1)
-    bottom = xp.concatenate([m * S, I_o], axis=1)
-    M_RB = xp.concatenate([top, bottom], axis=0)
-    M_A = xp.diag(xp.asarray(params.added_mass))
-    return M_RB, M_A
+    eff = effects_of(params)
+    M_RB, M_A, r_g, r_b = _mass_terms(params, xp)
+    d_lin, d_quad = xp.asarray(params.damping_linear), xp.asarray(params.damping_quadratic)
+    if "damping_linear_scale" in eff:
+        d_lin = d_lin * eff["damping_linear_scale"]
+    if "damping_quadratic_scale" in eff:
+        d_quad = d_quad * eff["damping_quadratic_scale"]
+    B = xp.asarray(params.B)
+    if "buoyancy_offset" in eff:
+        B = B + eff["buoyancy_offset"]
+    return ROVConstants(M_RB, M_A, xp.linalg.inv(M_RB + M_A), _allocation_matrix(params, xp), d_lin, d_quad,
+                        xp.asarray(params.W), B, r_g, r_b, xp.asarray(params.thrust_min),
+                        xp.asarray(params.thrust_max))
+
+
+def _mass_terms(params: ROVParams, xp: Any) -> tuple[Array, Array, Array, Array]:
+    """(M_RB, M_A, r_g, r_b) with the cg_offset, cb_offset and added_mass_scale effects applied."""
+    eff = effects_of(params)
+    r_g, r_b = xp.asarray(params.r_g), xp.asarray(params.r_b)
+    if "cg_offset" in eff:
+        r_g = r_g + xp.asarray(eff["cg_offset"])
+    if "cb_offset" in eff:
+        r_b = r_b + xp.asarray(eff["cb_offset"])
+    added = xp.asarray(params.added_mass)
+    if "added_mass_scale" in eff:
+        added = added * eff["added_mass_scale"]
+    M_RB, M_A = marine.mass_matrices(params.mass, r_g, xp.asarray(params.inertia), added)
+    return 0.5 * (M_RB + M_RB.T), M_A, r_g, r_b
 
 
 def mass_matrix(params: ROVParams) -> Array:
-    """Total mass matrix M = M_RB + M_A (6x6) about the CO [kg, kg m, kg m^2]."""
-    M_RB, M_A = _mass_matrices(params)
+    """Total mass matrix M = M_RB + M_A (6x6) about the CO [kg, kg m, kg m^2] (effects applied;
+    :func:`sixdof.dynamics.marine.mass_matrix`)."""
+    M_RB, M_A, _, _ = _mass_terms(params, namespace(params))
     return M_RB + M_A
 
 
@@ -255,6 +320,14 @@ def saturate(f: Array, params: ROVParams) -> Array:
     return xp.clip(f, xp.asarray(params.thrust_min), xp.asarray(params.thrust_max))
 
 
+def thruster_forces(u: Array, params: ROVParams, consts: ROVConstants | None = None) -> Array:
+    """Forces the thrusters deliver [N] (8) for commanded forces u: saturated to the thrust limits, then the
+    actuator effects (dead band, thrust factors; :func:`~sixdof.dynamics.marine_effects.apply_actuator_effects`)."""
+    xp = namespace(u, params)
+    c = rov_constants(params, xp) if consts is None else consts
+    return apply_actuator_effects(xp.clip(u, c.t_min, c.t_max), params)
+
+
 def allocate(tau: Array, params: ROVParams) -> Array:
     """Thruster forces f (8) [N] for a desired body wrench tau (6) [N, N m] (FRD, about the CO).
 
@@ -264,6 +337,8 @@ def allocate(tau: Array, params: ROVParams) -> Array:
        ``B_T f = s tau``, i.e. the wrench *direction* is kept and only its magnitude is reduced (a controller
        asking for more than the vehicle can give gets the largest feasible wrench along the same direction,
        rather than a clipped one that would add spurious moments).
+
+    The nominal geometry and limits are used (thruster effects are unknown to a mixer).
     """
     tau = check_array("tau", tau, (6,))
     xp = namespace(tau, params)
@@ -291,56 +366,60 @@ def command_to_thrust(command: Array, params: ROVParams, exponent: float = 1.0) 
     return xp.where(c >= 0, xp.asarray(params.thrust_max) * mag, xp.asarray(params.thrust_min) * mag)
 
 
+_I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
+def _cross(a: Array, b: Array) -> Array:
+    return a[_I1] * b[_I2] - a[_I2] * b[_I1]
+
+
+def _derivative_consts(x: Array, tau: Array, c: ROVConstants, v_c: Array, a_c: Array) -> Array:
+    """State derivative for the body wrench ``tau`` [N, N m] (thrust already allocated) and the total NED
+    current v_c [m/s], a_c [m/s^2]: Fossen 2021 eq. 10.1 with 3.63, 6.43, 4.6 and 10.11, the same terms as
+    :func:`sixdof.dynamics.marine.marine_derivative`, written with vector operations and M^-1 precomputed.
+
+    Rotations use R(q) v = v + 2 w (e x v) + 2 e x (e x v) for q = [w, e]; C(nu) nu of Fossen's Theorem 3.2
+    is [nu_2 x a; nu_1 x a + nu_2 x b] with [a; b] = M nu.
+    """
+    xp = namespace(x, tau)
+    w, e = x[3], x[4:7]
+    nu = x[7:13]
+    nu1, nu2 = nu[0:3], nu[3:6]
+
+    def rot(u: Array) -> Array:  # R(q) u (body -> NED)
+        t = _cross(e, u)
+        return u + 2.0 * (w * t + _cross(e, t))
+
+    def rot_t(u: Array) -> Array:  # R(q)^T u (NED -> body)
+        t = _cross(e, u)
+        return u + 2.0 * (_cross(e, t) - w * t)
+
+    v_cb = rot_t(v_c)
+    v_cb_dot = rot_t(a_c) - _cross(nu2, v_cb)
+    nu_r1 = nu1 - v_cb
+    nu_r = xp.concatenate([nu_r1, nu2])
+    ab = c.M_RB @ nu
+    c_rb = xp.concatenate([_cross(nu2, ab[0:3]), _cross(nu1, ab[0:3]) + _cross(nu2, ab[3:6])])
+    ab = c.M_A @ nu_r
+    c_a = xp.concatenate([_cross(nu2, ab[0:3]), _cross(nu_r1, ab[0:3]) + _cross(nu2, ab[3:6])])
+    damping = (c.d_lin + c.d_quad * xp.abs(nu_r)) * nu_r
+    down = rot_t(xp.asarray([0.0, 0.0, 1.0], dtype=x.dtype))
+    g_eta = -xp.concatenate([(c.W - c.B) * down, _cross(c.r_g, c.W * down) - _cross(c.r_b, c.B * down)])
+    cur = c.M_A[:, 0:3] @ v_cb_dot  # M_A nu_c_dot (angular part of nu_c is zero)
+    nu_dot = c.M_inv @ (tau - c_rb - c_a - damping - g_eta + cur)
+    q_dot = 0.5 * xp.concatenate([-(e @ nu2)[None], w * nu2 + _cross(e, nu2)])
+    return xp.concatenate([rot(nu1), q_dot, nu_dot])
+
+
 def _zeros3_like(x: Array) -> Array:
     xp = namespace(x)
     return xp.zeros(3, dtype=x.dtype)
 
 
-def _constant_terms(u: Array, params: ROVParams, xp: Any) -> dict[str, Array]:
-    """State-independent terms: mass matrices, M^-1 and the thrust wrench (u is held over a step)."""
-    M_RB, M_A = _mass_matrices(params, xp)
-    M = M_RB + M_A
-    f = xp.clip(u, xp.asarray(params.thrust_min), xp.asarray(params.thrust_max))
-    return {
-        "M_RB": M_RB,
-        "M_A": M_A,
-        "M": M,
-        "M_inv": xp.linalg.inv(M),
-        "thrust": f,
-        "tau": _allocation_matrix(params, xp) @ f,
-    }
-
-
-def _state_terms(x: Array, params: ROVParams, v_c_n: Array, a_c_n: Array, xp: Any) -> dict[str, Array]:
-    q = x[3:7]
-    nu = x[7:13]
-    nu_c, nu_c_dot = marine.current_in_body(q, nu[3:], v_c_n, a_c_n)
-    nu_r = nu - nu_c
-    d_lin = xp.asarray(params.damping_linear)
-    d_quad = xp.asarray(params.damping_quadratic)
-    return {
-        "nu_c": nu_c,
-        "nu_c_dot": nu_c_dot,
-        "nu_r": nu_r,
-        "damping": (d_lin + d_quad * xp.abs(nu_r)) * nu_r,  # D(nu_r) nu_r, diagonal linear + quadratic
-        "restoring": marine.restoring_forces(q, params.W, params.B, params.r_g, params.r_b),
-    }
-
-
-def _derivative_const(x: Array, c: dict[str, Array], params: ROVParams, v_c_n: Array, a_c_n: Array) -> Array:
-    xp = namespace(x, c, v_c_n, a_c_n)
-    t = _state_terms(x, params, v_c_n, a_c_n, xp)
-    return marine.marine_derivative(
-        x, c["tau"], c["M_RB"], c["M_A"], t["damping"], t["restoring"], t["nu_c"], t["nu_c_dot"], c["M_inv"]
-    )
-
-
-def _derivative(x: Array, u: Array, params: ROVParams, v_c_n: Array, a_c_n: Array) -> Array:
-    xp = namespace(x, u, params, v_c_n, a_c_n)
-    return _derivative_const(x, _constant_terms(u, params, xp), params, v_c_n, a_c_n)
-
-
-def _check_inputs(x: Array, u: Array, v_c_n: Array | None, a_c_n: Array | None) -> tuple[Array, ...]:
+def _check_inputs(x: Array, u: Array, v_c_n: Array | None, a_c_n: Array | None,
+                  check: bool = True) -> tuple[Array, ...]:
+    if not check:
+        return (x, u, _zeros3_like(x) if v_c_n is None else v_c_n, _zeros3_like(x) if a_c_n is None else a_c_n)
     x = check_array("x", x, (STATE_SIZE,))
     u = check_array("u", u, (CONTROL_SIZE,))
     v_c_n = _zeros3_like(x) if v_c_n is None else check_array("v_c_n", v_c_n, (3,))
@@ -351,46 +430,60 @@ def _check_inputs(x: Array, u: Array, v_c_n: Array | None, a_c_n: Array | None) 
 def rov_forces(
     x: Array, u: Array, params: ROVParams, v_c_n: Array | None = None, a_c_n: Array | None = None
 ) -> dict[str, Array]:
-    """Diagnostic terms of the equations of motion (body FRD, 6-vectors [N, N m] unless noted).
+    """Diagnostic terms of the equations of motion (body FRD, 6-vectors [N, N m] unless noted), effects applied.
 
-    Keys: ``thrust`` (8, saturated forces [N]), ``tau`` (B_T f), ``coriolis_rb`` (C_RB(nu) nu),
-    ``coriolis_a`` (C_A(nu_r) nu_r), ``damping`` (D(nu_r) nu_r), ``restoring`` (g(eta)), ``current_inertia``
-    (M_A nu_c_dot), ``nu_c``/``nu_r`` (6, current and relative velocity [m/s, rad/s]), ``nu_dot`` (6) and
-    ``M`` (6x6). Sign convention: ``M nu_dot = tau - coriolis_rb - coriolis_a - damping - restoring +
-    current_inertia``.
+    Keys: ``thrust`` (8, delivered forces [N]: saturated, dead band, thrust factors), ``tau`` (B_T f),
+    ``coriolis_rb`` (C_RB(nu) nu), ``coriolis_a`` (C_A(nu_r) nu_r), ``damping`` (D(nu_r) nu_r), ``restoring``
+    (g(eta)), ``current_inertia`` (M_A nu_c_dot), ``nu_c``/``nu_r`` (6, current and relative velocity [m/s,
+    rad/s]), ``nu_dot`` (6) and ``M`` (6x6). Sign convention: ``M nu_dot = tau - coriolis_rb - coriolis_a -
+    damping - restoring + current_inertia``. ``v_c_n`` excludes the ``current_ned`` effect (added here).
     """
     x, u, v_c_n, a_c_n = _check_inputs(x, u, v_c_n, a_c_n)
     xp = namespace(x, u, params, v_c_n, a_c_n)
-    t = {**_constant_terms(u, params, xp), **_state_terms(x, params, v_c_n, a_c_n, xp)}
+    c = rov_constants(params, xp)
+    q = x[3:7]
     nu = x[7:13]
-    c_rb = marine.coriolis_from_mass(t["M_RB"], nu) @ nu
-    c_a = marine.coriolis_from_mass(t["M_A"], t["nu_r"]) @ t["nu_r"]
-    cur = t["M_A"] @ t["nu_c_dot"]
-    rhs = t["tau"] - c_rb - c_a - t["damping"] - t["restoring"] + cur
+    nu_c, nu_c_dot = marine.current_in_body(q, nu[3:], with_current_offset(v_c_n, params), a_c_n)
+    nu_r = nu - nu_c
+    f = thruster_forces(u, params, c)
+    tau = c.B_T @ f
+    damping = (c.d_lin + c.d_quad * xp.abs(nu_r)) * nu_r
+    restoring = marine.restoring_forces(q, c.W, c.B, c.r_g, c.r_b)
+    c_rb = marine.coriolis_from_mass(c.M_RB, nu) @ nu
+    c_a = marine.coriolis_from_mass(c.M_A, nu_r) @ nu_r
+    cur = c.M_A @ nu_c_dot
+    rhs = tau - c_rb - c_a - damping - restoring + cur
+    M = c.M_RB + c.M_A
     return {
-        "thrust": t["thrust"],
-        "tau": t["tau"],
+        "thrust": f,
+        "tau": tau,
         "coriolis_rb": c_rb,
         "coriolis_a": c_a,
-        "damping": t["damping"],
-        "restoring": t["restoring"],
+        "damping": damping,
+        "restoring": restoring,
         "current_inertia": cur,
-        "nu_c": t["nu_c"],
-        "nu_r": t["nu_r"],
-        "nu_dot": xp.linalg.solve(t["M"], rhs),
-        "M": t["M"],
+        "nu_c": nu_c,
+        "nu_r": nu_r,
+        "nu_dot": xp.linalg.solve(M, rhs),
+        "M": M,
     }
 
 
 def rov_derivative(
-    x: Array, u: Array, params: ROVParams, v_c_n: Array | None = None, a_c_n: Array | None = None
+    x: Array, u: Array, params: ROVParams, v_c_n: Array | None = None, a_c_n: Array | None = None,
+    consts: ROVConstants | None = None,
 ) -> Array:
-    """State derivative (13) for thruster forces u (8) [N] and an NED current v_c_n [m/s] (3), a_c_n [m/s^2].
+    """State derivative (13) for commanded thruster forces u (8) [N] and an NED current v_c_n [m/s] (3),
+    a_c_n [m/s^2] (``None`` = still water), with the effects of ``params.effects``.
 
-    The forces are saturated to the thrust limits. ``None`` currents mean still water.
+    The forces are saturated to the thrust limits, then the actuator effects act; the ``current_ned`` effect
+    is added to v_c_n. ``consts``: :func:`rov_constants` of ``params``, if the caller has them.
     """
     x, u, v_c_n, a_c_n = _check_inputs(x, u, v_c_n, a_c_n)
-    return _derivative(x, u, params, v_c_n, a_c_n)
+    xp = namespace(x, u, params, v_c_n, a_c_n)
+    c = rov_constants(params, xp) if consts is None else consts
+    tau = c.B_T @ thruster_forces(u, params, c)
+    return _derivative_consts(x, tau, c, with_current_offset(v_c_n, params), a_c_n)
 
 
 def rov_step(
@@ -401,16 +494,29 @@ def rov_step(
     v_c_n: Array | None = None,
     a_c_n: Array | None = None,
     substeps: int = 1,
+    consts: ROVConstants | None = None,
+    check: bool = True,
 ) -> Array:
-    """Advance the 13-state by dt [s] with RK4 (``substeps`` equal steps), inputs held constant.
+    """Advance the 13-state by dt [s] with RK4 (``substeps`` equal steps), thrust u [N] and current held.
 
-    The quaternion is renormalised after each step. ``DEFAULT_DT`` = 0.02 s is the recommended step.
+    Effects of ``params.effects`` act as in :func:`rov_derivative`. The constants (:func:`rov_constants`,
+    or ``consts``) and the thrust wrench are computed once and reused in every stage and substep; under JAX
+    the substeps and the RK4 stages are ``lax.fori_loop``s. The quaternion is renormalised after each step.
+    ``check=False`` skips the input validation (for callers such as the envs that detect divergence
+    themselves). ``DEFAULT_DT`` = 0.02 s is the recommended step.
     """
-    x, u, v_c_n, a_c_n = _check_inputs(x, u, v_c_n, a_c_n)
-    if isinstance(dt, (int, float)) and not dt > 0:
-        raise ValueError(f"dt must be positive, got {dt}")
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        raise ValueError(f"substeps must be an int >= 1, got {substeps!r}")
+    x, u, v_c_n, a_c_n = _check_inputs(x, u, v_c_n, a_c_n, check)
+    if check and isinstance(dt, (int, float)) and not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be positive and finite, got {dt}")
     xp = namespace(x, u, params, v_c_n, a_c_n)
-    const = _constant_terms(u, params, xp)  # M, M^-1 and the thrust wrench once per step (zero-order hold)
-    return integrate(
-        _derivative_const, x, dt, const, params, v_c_n, a_c_n, substeps=substeps, normalize=marine.normalize_state
-    )
+    c = rov_constants(params, xp) if consts is None else consts
+    tau = c.B_T @ thruster_forces(u, params, c)  # zero-order hold over the step
+    args = (tau, c, with_current_offset(v_c_n, params), a_c_n)
+    h = dt / substeps
+
+    def sub(j: Any, y: Array) -> Array:
+        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, args, xp))
+
+    return sub(0, x) if substeps == 1 else marine.fori(int(substeps), sub, x, xp)

@@ -43,12 +43,11 @@ from sixdof.dynamics.disturbances.current import (
     CurrentState,
 )
 from sixdof.dynamics.marine_effects import (
-    auv_control_effects,
-    has_marine_effects,
     init_history,
+    measured_velocity,
     push_history,
     seen_measurements,
-    velocity_bias,
+    with_current_offset,
 )
 from sixdof.dynamics.params import params_dataclass, require_nonnegative, require_positive, static_field
 from sixdof.dynamics.rotations import euler_to_quat, quat_to_euler, quat_to_rotmat
@@ -284,41 +283,6 @@ def _zero_noise(n: Array, on: bool) -> Array:
     return n if on else n * 0.0
 
 
-def _fori(n: int, body: Any, carry: Any, xp: Any) -> Any:
-    """``for j in range(n): carry = body(j, carry)``; ``lax.fori_loop`` under JAX (one traced substep body)."""
-    if xp is not np:
-        import jax
-
-        return jax.lax.fori_loop(0, n, body, carry)
-    for j in range(n):
-        carry = body(j, carry)
-    return carry
-
-
-_RK4_C = np.array([0.0, 0.5, 0.5, 1.0])  # classical RK4 stage nodes
-_RK4_B = np.array([1.0, 2.0, 2.0, 1.0]) / 6.0  # and weights
-
-
-def _rk4(x: Array, h: float, u: Array, veh: av.AUVParams, v_c: Array, a_c: Array, xp: Any) -> Array:
-    """One classical RK4 step of :func:`sixdof.dynamics.auv.auv_derivative` (controls and current held), the
-    quaternion renormalised afterwards (as :func:`sixdof.dynamics.auv.auv_step`). Under JAX the four stages
-    run in a ``lax.fori_loop`` over one traced derivative, which cuts the compile time of the jitted step
-    about fourfold. Non-finite stage inputs are replaced by a large finite value so that a blown-up state
-    never raises inside the numpy path; ``diverged()`` flags it."""
-
-    def stage(i, carry):
-        k, acc = carry
-        xs = x + (_RK4_C[i] if xp is np else xp.asarray(_RK4_C)[i]) * h * k
-        xs = xp.where(xp.isfinite(xs), xs, 1e3)
-        k = av.auv_derivative(xs, u, veh, v_c, a_c)
-        return k, acc + (_RK4_B[i] if xp is np else xp.asarray(_RK4_B)[i]) * k
-
-    zero = x * 0.0
-    _, acc = _fori(4, stage, (zero, zero), xp)
-    x = x + h * acc
-    return marine.normalize_state(xp.where(xp.isfinite(x), x, 1e3))
-
-
 def _norm(v: Array) -> Array:
     xp = namespace(v)
     return xp.sqrt(xp.sum(v * v))
@@ -332,6 +296,15 @@ def _gauss(e: Array, s: float) -> Array:
 def _laplace(e: Array, s: float) -> Array:
     xp = namespace(e)
     return xp.exp(-xp.abs(e) / s)
+
+
+def _vehicle_name(overrides: dict, names: tuple) -> None:
+    """``vehicle=`` is a vehicle *name* only (this env has one, (); parameters go in ``params=``."""
+    if "vehicle" in overrides:
+        v = overrides.pop("vehicle")
+        if not (isinstance(v, str) and v in names):
+            raise ValueError(f"vehicle must be one of {list(names)} (a name); pass vehicle parameters as "
+                             f"params=<AUVParams>, got {repr(v) if isinstance(v, str) else type(v).__name__}")
 
 
 class AUVTask:
@@ -351,6 +324,7 @@ class AUVTask:
                  fin_tau: float = FIN_TAU, fin_rate_limit: float = FIN_RATE_LIMIT, propeller_tau: float = PROPELLER_TAU,
                  propeller_rate_limit: float = math.inf, cruise_speed: float = 1.5, target_change: bool = True,
                  sensor_noise_scale: float = 1.0, sensor_latency_steps: int = 0, **overrides: Any):
+        _vehicle_name(overrides, ("remus100", "auv"))
         if mode not in MODE_ACTUATORS:
             raise ValueError(f"mode must be one of {tuple(MODE_ACTUATORS)}, got {mode!r}")
         acts = MODE_ACTUATORS[mode] if actuators is None else tuple(actuators)
@@ -556,6 +530,7 @@ class AUVTask:
         else:
             beta_mean = math.pi * sym[10]
         cur_s, v_c = episode_current_reset(params, V_mean, beta_mean, n_cur)
+        v_c = with_current_offset(v_c, params.vehicle)  # the total current (truth), incl. the current_ned effect
         R = quat_to_rotmat(q0)
         nu0 = xp.concatenate([xp.stack([params.cruise_speed + 0.0 * z0, 0.0 * z0, 0.0 * z0]) + R.T @ v_c, xp.zeros(3)])
         x0 = xp.concatenate([start, q0, nu0])
@@ -597,19 +572,18 @@ class AUVTask:
         cmd = self.command(action, params)
         # current over this step: Gauss-Markov about the episode mean, linear in time between samples
         cur, v_c0, v_c1, a_c = episode_current_step(s.current, s.current_mean, params, n_cur)
-        effects = has_marine_effects(veh)
+        v_now = with_current_offset(v_c1, veh)  # the total current at the end of the step (truth, info)
+        consts = av.auv_constants(veh, xp)  # M, M^-1, hull coefficients once per step (effects applied)
 
         def substep(j, carry):
             x, act, energy = carry
             act, u_act = actuator_step(act, cmd, params.actuator, h)
-            v_c = v_c0 + a_c * ((j + 0.5) * h)  # current at the substep midpoint
-            u_r = x[7] - quat_to_rotmat(x[3:7])[:, 0] @ v_c  # surge through the water [m/s]
-            # identified fin dead band and propeller thrust factor (calibrated vehicles)
-            u_eff = auv_control_effects(u_act, veh.dead_zone, veh.thrust_factor) if effects else u_act
-            x = _rk4(x, h, u_eff, veh, v_c, a_c, xp)
+            v_c = v_c0 + a_c * ((j + 0.5) * h)  # current at the substep midpoint (the model adds current_ned)
+            u_r = x[7] - quat_to_rotmat(x[3:7])[:, 0] @ with_current_offset(v_c, veh)  # surge through the water
+            x = av.auv_step(x, u_act, veh, h, v_c, a_c, consts=consts, check=False, finite_guard=True)
             return x, act, energy + self._shaft_power(u_act[2], u_r, veh) * h
 
-        x, act, e_step = _fori(n_sub, substep, (s.x, s.act, xp.zeros((), dtype=s.x.dtype)), xp)
+        x, act, e_step = marine.fori(n_sub, substep, (s.x, s.act, xp.zeros((), dtype=s.x.dtype)), xp)
         power = e_step / dt
         # sensors
         R0, R1 = quat_to_rotmat(s.x[3:7]), quat_to_rotmat(x[3:7])
@@ -620,7 +594,7 @@ class AUVTask:
         imu_s, imu_m, imu_v = imu_step(s.imu, x[10:13], f_body, params.imu, dt, n_imu, u_imu)
         depth_s, z_m, z_v = depth_step(s.depth, x[2], params.depth, dt, n_depth, u_depth)
         dvl_s, v_m, v_v = dvl_step(s.dvl, x[7:10], params.water_depth - x[2], params.dvl, dt, n_dvl, u_dvl)
-        v_m = v_m + velocity_bias(veh, xp)  # identified DVL bias (calibrated vehicles)
+        v_m = measured_velocity(v_m, veh)  # DVL bias effect (identity without it)
         q_tilt = euler_to_quat(att_m[0], att_m[1], eul[2])
         mag_s, m_m, m_v = mag_step(s.mag, x[3:7], params.mag, dt, n_mag, u_mag, q_tilt=q_tilt)
         m = s.meas_hist[0]  # the held measurements of the previous step
@@ -675,7 +649,7 @@ class AUVTask:
                   - params.failure_penalty * fail)
         if mode == "waypoint":
             reward = reward + params.waypoint_bonus * reached + params.success_bonus * success
-        new = AUVState(x=x, act=act, current=cur, current_mean=s.current_mean, v_c=v_c1, imu=imu_s, depth=depth_s,
+        new = AUVState(x=x, act=act, current=cur, current_mean=s.current_mean, v_c=v_now, imu=imu_s, depth=depth_s,
                        dvl=dvl_s, mag=mag_s, nav=nav_s, meas_hist=push_history(s.meas_hist, meas),
                        refs=s.refs, t_change=s.t_change,
                        waypoints=s.waypoints, wp_index=wp_index, target=target, psi_ref=psi_ref,
@@ -693,7 +667,7 @@ class AUVTask:
             "time_in_tolerance": new.time_in_tolerance,
             "power": power,
             "energy": new.energy,
-            "current_speed": _norm(v_c1),
+            "current_speed": _norm(v_now),
             "target_changed": changed,
             "waypoint_index": wp_index.astype(dtype),
             "broached": broached.astype(dtype),
@@ -729,9 +703,12 @@ _ACTION = """
         water; a = +1 -> 1525 rpm; a = -1 -> stopped). Channels the agent does not command stay neutral (fins at
         0 rad, propeller at n_c). Signs (Fossen's MSS remus100.m): positive rudder (trailing edge to starboard)
         turns the vehicle to starboard (heading increases); positive stern planes (trailing edge down) pitch the
-        nose down (the vehicle dives). Always in the loop: saturation (|delta| <= 20 deg, 0 <= n <= 1525 rpm),
-        a fin slew-rate limit (20 deg/s) and first-order lags (tau = 1 s for fins and propeller, Fossen's
-        remus100.py T_delta, T_n), integrated exactly on every physics substep. ``actuators=(...)`` selects
+        nose down (the vehicle dives). Actions outside [-1, 1] are clipped to the box; non-finite actions
+        raise. Always in the loop: saturation (|delta| <= 20 deg, 0 <= n <= 1525 rpm), a fin slew-rate limit
+        (20 deg/s) and first-order lags (tau = 1 s for fins and propeller, Fossen's remus100.py T_delta, T_n),
+        integrated exactly on every physics substep; the actuator outputs then drive
+        :func:`sixdof.dynamics.auv.auv_step` (one RK4 substep, constants precomputed once per control step,
+        effects of ``params.effects`` applied there). ``actuators=(...)`` selects
         other channels (a subset of ("rudder", "stern", "propeller"), in that order).
 """
 
@@ -807,13 +784,17 @@ _ARGS = """
         target_change (True): one mid-episode target change (AUVDepth, AUVHeading).
         Any :class:`AUVTaskParams` field as a keyword (target_depth_range, depth_limit, acceptance_radius,
             tolerances, reward weights, ...).
-        params: a full :class:`AUVTaskParams` (e.g. identified vehicle parameters) overriding the above.
-            Or just the vehicle: ``params=sixdof.identify.load("calibrated.json")`` (a
-            :class:`~sixdof.identify.calibrated.CalibratedAUVParams`): its identified effects act in the env
-            (fin dead band [rad], propeller thrust factor; the constant current ``current_ned`` added to the
-            env's current, also with current=False; DVL bias on the DVL channels; ``sensor_delay`` [s] delays
-            every measurement-derived observation, interpolated between steps; see
-            :mod:`sixdof.dynamics.marine_effects`).
+        params: a full :class:`AUVTaskParams` overriding the above, or just the vehicle, an
+            :class:`~sixdof.dynamics.auv.AUVParams` (with or without identifiable effects, e.g.
+            ``params=sixdof.identify.load("calibrated.json")``), which replaces the default vehicle.
+            ``params.effects`` (name -> array, :data:`sixdof.dynamics.marine_effects.AUV_EFFECTS`; absent =
+            neutral) act in the env exactly as in :func:`sixdof.dynamics.auv.auv_step`: ``current_ned`` [m/s,
+            NED] added to the env's current (also with current=False), ``buoyancy_offset`` [N], ``cg_offset`` /
+            ``cb_offset`` [m, FRD], ``added_mass_scale``, ``damping_linear_scale``, ``damping_quadratic_scale``
+            (D_quad, cross-flow and hull drag), ``hull_lift_scale``, ``fin_effectiveness`` (2: rudder,
+            stern-plane lift), ``dead_band`` [rad] on the fins and ``propeller_factor`` (thrust factor k, as
+            shaft speed sqrt(k) n); on the sensors ``velocity_bias`` [m/s, FRD] on the DVL channels and
+            ``sensor_delay`` [s] (every measurement-derived observation delayed, interpolated between steps).
         randomize: domain randomisation {{dotted path: relative half-range r}}; each reset scales the value by
             U(1 - r, 1 + r) (per element for arrays), seeded. Useful paths: "vehicle.mass" (weight W = m g),
             "vehicle.volume" (buoyancy B = rho g V; W = B nominally), "vehicle.M_A" (added mass; the default is

@@ -20,7 +20,6 @@ from sixdof.dynamics.disturbances.current import (
     current_step,
     current_velocity,
 )
-from sixdof.dynamics.marine_effects import current_offset
 
 __all__ = ["episode_current_reset", "episode_current_step"]
 
@@ -38,7 +37,7 @@ def episode_current_reset(params: Any, speed_mean: Array, direction_mean: Array,
     c0 = xp.stack([xp.abs(speed_mean + sd_V * noise[0]), 0.0 * noise[1] + cp.alpha_mean,
                    direction_mean + sd_b * noise[2]])
     state = current_init(cp, c0)
-    v_c = (current_ned(state.x) if params.current_on else xp.zeros(3)) + current_offset(params.vehicle, xp)
+    v_c = current_ned(state.x) if params.current_on else xp.zeros(3)
     return state, v_c
 
 
@@ -53,5 +52,4 @@ def episode_current_step(state: CurrentState, mean: Array, params: Any,
         v_c1, a_c = current_velocity(state, cp)
     else:
         v_c1, a_c = xp.zeros(3), xp.zeros(3)
-    v_c1 = v_c1 + current_offset(params.vehicle, xp)  # identified constant current (calibrated vehicles)
     return state, v_c1 - a_c * params.dt, v_c1, a_c

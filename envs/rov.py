@@ -38,12 +38,11 @@ from sixdof.dynamics.disturbances.current import (
     CurrentState,
 )
 from sixdof.dynamics.marine_effects import (
-    has_marine_effects,
     init_history,
+    measured_velocity,
     push_history,
-    rov_thrust_effects,
     seen_measurements,
-    velocity_bias,
+    with_current_offset,
 )
 from sixdof.dynamics.params import params_dataclass, require_nonnegative, require_positive, static_field
 from sixdof.dynamics.rotations import euler_to_quat, quat_to_euler, quat_to_rotmat
@@ -268,107 +267,13 @@ def _zero_noise(n: Array, on: bool) -> Array:
     return n if on else n * 0.0
 
 
-class _Consts(NamedTuple):
-    """Per-episode constants of the equations of motion (from the possibly randomised vehicle parameters)."""
-
-    M_RB: Array  # (6, 6) symmetric rigid-body mass matrix about the CO
-    M_A: Array  # (6, 6) added mass
-    M_inv: Array  # (6, 6) (M_RB + M_A)^-1
-    B_T: Array  # (6, 8) thrust allocation matrix
-    d_lin: Array
-    d_quad: Array
-    W: Array
-    B: Array
-    r_g: Array
-    r_b: Array
-
-
-def _consts(v: rv.ROVParams, xp: Any) -> _Consts:
-    M_RB = marine.rigid_body_mass_matrix(v.mass, xp.asarray(v.r_g), xp.asarray(v.inertia))
-    M_RB = 0.5 * (M_RB + M_RB.T)
-    M_A = xp.diag(xp.asarray(v.added_mass))
-    d = xp.asarray(v.thruster_directions)
-    B_T = xp.concatenate([d, xp.cross(xp.asarray(v.thruster_positions), d)], axis=1).T
-    return _Consts(M_RB, M_A, xp.linalg.inv(M_RB + M_A), B_T, xp.asarray(v.damping_linear),
-                   xp.asarray(v.damping_quadratic), xp.asarray(v.W), xp.asarray(v.B), xp.asarray(v.r_g),
-                   xp.asarray(v.r_b))
-
-
-_I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
-
-
-def _cross(a: Array, b: Array) -> Array:
-    return a[_I1] * b[_I2] - a[_I2] * b[_I1]
-
-
-def _derivative(x: Array, tau: Array, c: _Consts, v_c: Array, a_c: Array) -> Array:
-    """State derivative of :func:`sixdof.dynamics.rov.rov_derivative` (Fossen 2021 eq. 10.1 with 3.63, 6.43,
-    4.6 and 10.11, as assembled by :func:`sixdof.dynamics.marine.marine_derivative`) for the body wrench
-    ``tau = B_T sat(f)``, written with vector operations and M^-1 precomputed once per control step (the
-    same terms, checked against ``rov_derivative`` in the tests; about 5x cheaper in numpy).
-
-    Rotations use R(q) v = v + 2 w (e x v) + 2 e x (e x v) for q = [w, e]; C(nu) nu of Fossen's Theorem 3.2
-    is [nu_2 x a; nu_1 x a + nu_2 x b] with [a; b] = M nu.
-    """
-    xp = namespace(x, tau)
-    w, e = x[3], x[4:7]
-    nu = x[7:13]
-    nu1, nu2 = nu[0:3], nu[3:6]
-
-    def rot(u: Array) -> Array:  # R(q) u (body -> NED)
-        t = _cross(e, u)
-        return u + 2.0 * (w * t + _cross(e, t))
-
-    def rot_t(u: Array) -> Array:  # R(q)^T u (NED -> body)
-        t = _cross(e, u)
-        return u + 2.0 * (_cross(e, t) - w * t)
-
-    v_cb = rot_t(v_c)
-    v_cb_dot = rot_t(a_c) - _cross(nu2, v_cb)
-    nu_r1 = nu1 - v_cb
-    nu_r = xp.concatenate([nu_r1, nu2])
-    ab = c.M_RB @ nu
-    c_rb = xp.concatenate([_cross(nu2, ab[0:3]), _cross(nu1, ab[0:3]) + _cross(nu2, ab[3:6])])
-    ab = c.M_A @ nu_r
-    c_a = xp.concatenate([_cross(nu2, ab[0:3]), _cross(nu_r1, ab[0:3]) + _cross(nu2, ab[3:6])])
-    damping = (c.d_lin + c.d_quad * xp.abs(nu_r)) * nu_r
-    down = rot_t(xp.asarray([0.0, 0.0, 1.0], dtype=x.dtype))
-    g_eta = -xp.concatenate([(c.W - c.B) * down, _cross(c.r_g, c.W * down) - _cross(c.r_b, c.B * down)])
-    cur = c.M_A[:, 0:3] @ v_cb_dot  # M_A nu_c_dot (angular part of nu_c is zero)
-    nu_dot = c.M_inv @ (tau - c_rb - c_a - damping - g_eta + cur)
-    q_dot = 0.5 * xp.concatenate([-(e @ nu2)[None], w * nu2 + _cross(e, nu2)])
-    return xp.concatenate([rot(nu1), q_dot, nu_dot])
-
-
-_RK4_C = (0.0, 0.5, 0.5, 1.0)  # classical RK4 nodes
-_RK4_B = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)  # and weights
-
-
-def _rk4(f: Any, x: Array, h: float, args: tuple, xp: Any) -> Array:
-    """Classical RK4 step (as :func:`sixdof.dynamics.integrators.rk4_step`) written as a loop over the four
-    stages, so that JAX traces the derivative once (compile time) instead of four times."""
-    c, b = xp.asarray(_RK4_C, dtype=x.dtype), xp.asarray(_RK4_B, dtype=x.dtype)
-
-    def stage(i, carry):
-        k, acc = carry
-        k = f(x + (c[i] * h) * k, *args)
-        return k, acc + b[i] * k
-
-    zero = xp.zeros_like(x)
-    _, acc = _fori(4, stage, (zero, zero), xp)
-    return x + h * acc
-
-
-def _fori(n: int, body: Any, carry: Any, xp: Any) -> Any:
-    """``for j in range(n): carry = body(j, carry)``; a ``lax.fori_loop`` under JAX (one traced body, so the
-    jitted step compiles once per substep body instead of ``n`` unrolled copies)."""
-    if xp is not np:
-        import jax
-
-        return jax.lax.fori_loop(0, n, body, carry)
-    for j in range(n):
-        carry = body(j, carry)
-    return carry
+def _vehicle_name(overrides: dict, names: tuple) -> None:
+    """``vehicle=`` is a vehicle *name* only (this env has one, (); parameters go in ``params=``."""
+    if "vehicle" in overrides:
+        v = overrides.pop("vehicle")
+        if not (isinstance(v, str) and v in names):
+            raise ValueError(f"vehicle must be one of {list(names)} (a name); pass vehicle parameters as "
+                             f"params=<ROVParams>, got {repr(v) if isinstance(v, str) else type(v).__name__}")
 
 
 class ROVTask:
@@ -383,6 +288,7 @@ class ROVTask:
                  thrust_rate_limit: float = T200_RATE_LIMIT, usbl_slant_range: float = 5.0,
                  usbl_rate_hz: float = USBL_RATE_HZ, usbl_latency: float = USBL_LATENCY,
                  sensor_noise_scale: float = 1.0, water_density: float = marine.RHO_SEAWATER, **overrides: Any):
+        _vehicle_name(overrides, ("bluerov2_heavy", "rov"))
         self.config = dict(control=control, dt=dt, substeps=substeps, sensor_noise=sensor_noise,
                            sensor_timing=sensor_timing, thruster_lag=thruster_lag, current=current,
                            current_speed=current_speed, current_speed_min=current_speed_min,
@@ -515,6 +421,7 @@ class ROVTask:
         V_mean = params.current_speed_min + (params.current_speed_max - params.current_speed_min) * u_cur[0]
         beta_mean = math.pi * (2.0 * u_cur[1] - 1.0)
         cur_s, v_c = episode_current_reset(params, V_mean, beta_mean, n_cur)
+        v_c = with_current_offset(v_c, params.vehicle)  # the total current (truth), incl. the current_ned effect
         # first measurements: the sensors' steady values at rest (noise-free), held until the first samples
         R = quat_to_rotmat(q0)
         f0 = -R.T @ xp.asarray([0.0, 0.0, marine.GRAVITY])
@@ -552,22 +459,16 @@ class ROVTask:
         f_cmd = self.thrust_command(action, params)
         # current over this step: Gauss-Markov about the episode mean, linear in time between samples
         cur, v_c0, v_c1, a_c = episode_current_step(s.current, s.current_mean, params, n_cur)
-        consts = _consts(veh, xp)
-        t_min, t_max = xp.asarray(veh.thrust_min), xp.asarray(veh.thrust_max)
-        effects = has_marine_effects(veh)
+        consts = rv.rov_constants(veh, xp)  # M, M^-1, B_T, ... once per step (effects applied)
 
         def substep(j, carry):
             x, thr, power = carry
             thr, f = actuator_step(thr, f_cmd, params.thruster, h)
-            f_out = xp.clip(f, t_min, t_max)
-            if effects:  # identified thruster dead band and per-thruster thrust factors (calibrated vehicles)
-                f_out = rov_thrust_effects(f_out, veh.dead_zone, veh.thrust_factor)
-            tau = consts.B_T @ f_out  # thrust held over the RK4 substep
-            v_c = v_c0 + a_c * ((j + 0.5) * h)  # current at the substep midpoint
-            x = marine.normalize_state(_rk4(_derivative, x, h, (tau, consts, v_c, a_c), xp))
+            v_c = v_c0 + a_c * ((j + 0.5) * h)  # current at the substep midpoint (the model adds current_ned)
+            x = rv.rov_step(x, f, veh, h, v_c, a_c, consts=consts, check=False)  # thrust held over the substep
             return x, thr, power + self._power(f, params) / n_sub
 
-        x, thr, power = _fori(n_sub, substep, (s.x, s.thruster, xp.zeros((), dtype=s.x.dtype)), xp)
+        x, thr, power = marine.fori(n_sub, substep, (s.x, s.thruster, xp.zeros((), dtype=s.x.dtype)), xp)
         # sensors (fed a finite copy of the truth: a diverged step is discarded by the shell anyway)
         xs = xp.where(xp.isfinite(x), x, 0.0)
         qs = xp.where(xp.sum(xs[3:7] * xs[3:7]) > 0.5, xs[3:7], xp.asarray([1.0, 0.0, 0.0, 0.0], dtype=x.dtype))
@@ -579,7 +480,7 @@ class ROVTask:
         usbl_s, p_m, p_v = position_step(s.usbl, xs[0:3], params.usbl, dt, n_usbl, u_usbl)
         depth_s, z_m, z_v = depth_step(s.depth, xs[2], params.depth, dt, n_depth, u_depth)
         dvl_s, v_m, v_v = dvl_step(s.dvl, xs[7:10], params.water_depth - xs[2], params.dvl, dt, n_dvl, u_dvl)
-        v_m = v_m + velocity_bias(veh, xp)  # identified DVL bias (calibrated vehicles)
+        v_m = measured_velocity(v_m, veh)  # DVL bias effect (identity without it)
         mag_s, m_m, m_v = mag_step(s.mag, qs, params.mag, dt, n_mag, u_mag)
         m = s.meas_hist[0]  # the held measurements of the previous step
         meas = xp.concatenate([
@@ -606,7 +507,7 @@ class ROVTask:
                   - 0.05 * xp.sum((action - s.prev_action) ** 2) / (4.0 * n_a)
                   - params.terminal_penalty * fail)
         new = ROVState(x=x, thruster=thr, current=cur, current_mean=s.current_mean,
-                       v_c=v_c1 if params.current_on else xp.zeros(3), imu=imu_s, usbl=usbl_s, depth=depth_s,
+                       v_c=with_current_offset(v_c1, veh), imu=imu_s, usbl=usbl_s, depth=depth_s,
                        dvl=dvl_s, mag=mag_s, meas_hist=push_history(s.meas_hist, meas),
                        station=s.station, psi_ref=s.psi_ref, prev_action=action * 1.0, time=s.time + dt,
                        energy=s.energy + power * dt,
@@ -683,9 +584,11 @@ class ROVStationKeepEnv(SixDofEnv):
         thrusters can produce along each axis in both directions) and allocated with the nominal
         pseudo-inverse of the allocation matrix; if a thruster would saturate, the whole thrust vector is
         scaled down (the wrench direction is kept).
+        Actions outside [-1, 1] are clipped to the box; non-finite actions raise.
         Always in the loop: saturation at the T200 limits, a thrust slew-rate limit (500 N/s) and a
         first-order thruster lag (tau = 0.1 s: the T200 + ESC step response), integrated on every physics
-        substep.
+        substep; the thruster outputs then drive :func:`sixdof.dynamics.rov.rov_step` (one RK4 substep,
+        constants precomputed once per control step).
 
     Observation Space: ``Box(low, high, (24,), float32)`` (22 with ``control="wrench"``), from the sensors:
 
@@ -752,13 +655,17 @@ class ROVStationKeepEnv(SixDofEnv):
         usbl_slant_range (5 m), usbl_rate_hz (1 Hz), usbl_latency (0.2 s): USBL fix; sensor_noise_scale (1):
             multiplies every sensor noise level. water_density (1026 kg/m^3; 1000 for fresh water).
         Any other :class:`ROVTaskParams` field as a keyword (station_depth, bound, tolerance, ...).
-        params: a full :class:`ROVTaskParams` (e.g. identified vehicle parameters) overriding the above.
-            Or just the vehicle: ``params=sixdof.identify.load("calibrated.json")`` (a
-            :class:`~sixdof.identify.calibrated.CalibratedROVParams`): its identified effects act in the env
-            (thruster force dead band [N], per-thruster thrust factors; the constant current ``current_ned``
-            added to the env's current, also with current=False; DVL bias on the DVL channels; ``sensor_delay``
-            [s] delays every measurement-derived observation, interpolated between steps; see
-            :mod:`sixdof.dynamics.marine_effects`).
+        params: a full :class:`ROVTaskParams` overriding the above, or just the vehicle, a
+            :class:`~sixdof.dynamics.rov.ROVParams` (with or without identifiable effects, e.g.
+            ``params=sixdof.identify.load("calibrated.json")``), which replaces the default vehicle.
+            ``params.effects`` (name -> array, :data:`sixdof.dynamics.marine_effects.ROV_EFFECTS`; absent =
+            neutral) act in the env exactly as in :func:`sixdof.dynamics.rov.rov_step`: ``current_ned`` [m/s,
+            NED] added to the env's current (also with current=False), ``buoyancy_offset`` [N], ``cg_offset`` /
+            ``cb_offset`` [m, FRD], ``added_mass_scale``, ``damping_linear_scale``, ``damping_quadratic_scale``,
+            ``dead_band`` [N] and ``thrust_factor`` (8) on the thrusters after saturation; on the sensors
+            ``velocity_bias`` [m/s, FRD] on the DVL channels and ``sensor_delay`` [s] (every
+            measurement-derived observation delayed, interpolated between steps). Effect paths can be
+            randomised (``"vehicle.effects.thrust_factor"`` once the effect is present).
         randomize: domain randomisation {dotted path: relative half-range r}, each reset scales the value by
             U(1 - r, 1 + r) (per element for arrays), seeded. Useful paths: "vehicle.mass" (rigid-body mass;
             weight is "vehicle.W"), "vehicle.B" (buoyancy), "vehicle.added_mass", "vehicle.damping_linear",

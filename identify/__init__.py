@@ -60,22 +60,25 @@ from sixdof.identify.model_data import Effect, ModelData, ParamSpec, UnusableDat
 from sixdof.identify.greybox import GreyBoxModel  # noqa: E402
 from sixdof.identify.marine_model import MarineModel  # noqa: E402
 from sixdof.identify.quad_model import QuadModel  # noqa: E402
-from sixdof.identify.quad_logs import crazyflie_data, px4_data, px4_model  # noqa: E402
+from sixdof.identify.quad_state_model import QuadStateModel  # noqa: E402
+from sixdof.identify.quad_logs import QUAD_STATE_COLUMNS, crazyflie_data, px4_data, px4_model, quad_log, quad_log_data  # noqa: E402
+from sixdof.identify.mapping import params_from_theta  # noqa: E402
 from sixdof.identify.marine_logs import marine_data, marine_log, marine_log_data  # noqa: E402
 from sixdof.identify.fit import FitResult, fit  # noqa: E402
 from sixdof.identify.residuals import analyze_residuals, error_metrics  # noqa: E402
 from sixdof.identify.loop import LoopConfig, LoopResult, run_loop  # noqa: E402
 from sixdof.identify.calibrated import (  # noqa: E402
-    CalibratedAUVParams, CalibratedQuadParams, CalibratedROVParams, Calibration, calibrate, diagnose, load,
-    load_calibration, quad_effect_terms, save_calibration, to_params,
+    Calibration, calibrate, diagnose, load,
+    load_calibration, save_calibration, to_params,
 )
 from sixdof.identify.report import build_report, validate_report, write_report  # noqa: E402
 
 __all__ += [
-    "Effect", "GreyBoxModel", "MarineModel", "ModelData", "ParamSpec", "QuadModel", "UnusableDataError",
+    "Effect", "GreyBoxModel", "MarineModel", "ModelData", "ParamSpec", "QuadModel", "QuadStateModel", "UnusableDataError",
+    "QUAD_STATE_COLUMNS", "quad_log", "quad_log_data", "params_from_theta",
     "concat_data", "crazyflie_data", "marine_data", "marine_log", "marine_log_data", "px4_data", "px4_model", "FitResult", "fit",
-    "analyze_residuals", "error_metrics", "LoopConfig", "LoopResult", "run_loop", "CalibratedAUVParams",
-    "CalibratedQuadParams", "CalibratedROVParams", "Calibration", "calibrate", "diagnose", "load",
-    "load_calibration", "quad_effect_terms", "save_calibration", "to_params", "build_report", "validate_report",
+    "analyze_residuals", "error_metrics", "LoopConfig", "LoopResult", "run_loop",
+    "Calibration", "calibrate", "diagnose", "load",
+    "load_calibration", "save_calibration", "to_params", "build_report", "validate_report",
     "write_report",
 ]

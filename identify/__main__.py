@@ -14,7 +14,11 @@ and per diagnosed log ``DIR/<log name>/report.{json,md}`` with figures; with exa
 Exit status: 0 on success; 2 when an input is unusable (one line per unusable file on stderr, the usable
 ones are still processed), when no baseline log is usable, or on bad arguments.
 
-Vehicles: ``crazyflie`` (CrazyPAD / Bitcraze uSD motor logs), ``px4`` (ULog multirotor), ``auv`` (REMUS 100)
+Vehicles: ``crazyflie`` (CrazyPAD / Bitcraze uSD motor logs), ``px4`` (ULog multirotor), ``quad`` (full-state
+quadcopter logs, Crazyflie 2.x nominal, CSV/Parquet with the columns of
+:data:`sixdof.identify.quad_logs.QUAD_STATE_COLUMNS`: x..qz, vx..vz ENU, p, q, r FLU, w1..w4 rad/s, vbat V;
+write them with :func:`sixdof.identify.quad_logs.quad_log` + :func:`sixdof.identify.csvlog.write_csv_log`),
+``auv`` (REMUS 100)
 and ``rov`` (BlueROV2 Heavy) from CSV/Parquet logs in the project schema with the columns of
 :data:`sixdof.identify.marine_logs.MARINE_STATE_COLUMNS` (13-state, NED/FRD) and
 :func:`sixdof.identify.marine_logs.marine_control_columns` (write them with
@@ -31,7 +35,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-VEHICLES = ("crazyflie", "px4", "auv", "rov")
+VEHICLES = ("crazyflie", "px4", "quad", "auv", "rov")
 _LOG_EXT = (".bin", ".ulg", ".ulog", ".csv", ".parquet")
 
 
@@ -119,6 +123,10 @@ def _prepare(vehicle: str, path: str, progress: _Progress):
     log = load_log(path)
     if vehicle == "crazyflie":
         return crazyflie_data(log), None
+    if vehicle == "quad":
+        from sixdof.identify.quad_logs import quad_log_data
+
+        return quad_log_data(log), None
     if vehicle in ("auv", "rov"):
         from sixdof.identify.marine_logs import marine_log_data
 

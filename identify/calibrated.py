@@ -6,25 +6,17 @@ vector of the grey-box model, the effects added, the flight-to-flight spread of 
 ``calibrated.json`` (schema ``sixdof.identify.calibration/1``); :func:`load` reads it (or a report.json
 that embeds one) and returns a dynamics parameter object of the vehicle:
 
-* Crazyflie / PX4 quad: :class:`CalibratedQuadParams`, a :class:`~sixdof.dynamics.quadcopter.QuadParams`
-  (so every quad env accepts it as ``vehicle=``) with ``mass``, ``motor_tau`` (and ``motor_tau_up`` scaled
-  alike), ``k_drag_z`` (plus the identified extra linear drag at hover rotor speed) and ``body_drag[2]``
-  changed, plus extension fields the nominal model lacks: ``thrust_factor`` (per rotor, relative to
-  nominal), ``com_offset`` [m, FLU], ``battery_exponent`` / ``v_ref`` [V], ``external_force`` [N, ENU],
-  ``external_torque`` [N m, FLU], ``ground_effect_gain`` / ``rotor_radius`` [m], ``rotor_drag_moment``
-  [N m/(m/s)], and the static
-  ``effects`` (keys in the order added). :func:`quad_effect_terms` turns them into the ``w``,
-  ``f_ext_world`` and ``tau_ext_body`` arguments of :func:`sixdof.dynamics.quadcopter.quad_step`.
-* AUV / ROV: :class:`CalibratedAUVParams` / :class:`CalibratedROVParams` (subclasses of the vehicle's
-  parameters: buoyancy, added mass, damping changed) with ``current_ned`` [m/s], ``dead_zone``,
-  ``velocity_bias`` [m/s, FRD], ``sensor_delay`` [s], ``thrust_factor``.
-
-What an env must do to honour the extension fields (QuadParams itself has none of them): scale rotor i's
-thrust by ``thrust_factor[i] * (V / v_ref)^battery_exponent * G(h)`` (e.g. rotor speed by the square root),
-add ``-com_offset x [0, 0, T]``, ``external_torque`` and ``rotor_drag_moment (v_y, -v_x, 0)`` (body FLU
-velocity) to the body torque and ``external_force`` to the world
-force, i.e. pass the outputs of :func:`quad_effect_terms` to ``quad_step``. The marine envs honour the AUV/ROV
-extension fields through :mod:`sixdof.dynamics.marine_effects` (the same functions the identification uses).
+* Crazyflie / PX4 / full-state quad: a plain :class:`~sixdof.dynamics.quadcopter.QuadParams` (every quad env
+  accepts it as ``params=`` / ``vehicle=``) made by :func:`sixdof.identify.mapping.params_from_theta` from the
+  calibrated vector (the model's ``vehicle_params``): ``mass``, ``motor_tau`` (``motor_tau_up`` scaled alike),
+  ``body_drag`` and ``.effects`` (name -> array of :data:`sixdof.dynamics.quad_effects.QUAD_EFFECTS`; effects at
+  their neutral value are absent), so the env's dynamics apply exactly the identified model.
+* AUV / ROV: a plain :class:`~sixdof.dynamics.auv.AUVParams` / :class:`~sixdof.dynamics.rov.ROVParams` (pass it
+  as ``params=`` to the marine envs) made the same way (:meth:`MarineModel.vehicle_params`): nominal vehicle
+  constants, ``.effects`` (name -> array of :data:`sixdof.dynamics.marine_effects.AUV_EFFECTS` /
+  ``ROV_EFFECTS``: current_ned, buoyancy_offset, cg/cb_offset, scales, dead_band, thrust_factor /
+  propeller_factor, fin_effectiveness, hull_lift_scale, velocity_bias, sensor_delay; neutral ones absent), which
+  the vehicle's one model and the env's sensors apply.
 """
 
 from __future__ import annotations
@@ -38,19 +30,14 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from sixdof.dynamics import quadcopter as qd
-from sixdof.dynamics.marine_effects import SENSOR_DELAY_MAX
-from sixdof.dynamics.params import array_field, params_dataclass, require_nonnegative, require_positive, static_field
-from sixdof.identify.quad_model import CF_PWM_TO_RPM, CF_ROTOR_RADIUS, QuadModel
+from sixdof.identify.quad_model import QuadModel
+from sixdof.identify.quad_state_model import QuadStateModel
 from sixdof.identify.greybox import GreyBoxModel
 from sixdof.identify.marine_model import MarineModel
 from sixdof.identify.model_data import ModelData
 
 __all__ = [
     "Calibration",
-    "CalibratedQuadParams",
-    "CalibratedAUVParams",
-    "CalibratedROVParams",
     "calibrate",
     "diagnose",
     "save_calibration",
@@ -59,7 +46,6 @@ __all__ = [
     "to_params",
     "make_model",
     "model_config",
-    "quad_effect_terms",
     "effect_records",
     "CALIBRATION_SCHEMA",
 ]
@@ -68,109 +54,6 @@ CALIBRATION_SCHEMA = "sixdof.identify.calibration/1"
 
 
 # ------------------------------------------------------------------------------------------- params types
-@params_dataclass
-class CalibratedQuadParams(qd.QuadParams):
-    """QuadParams plus the identified effects the nominal model lacks (see the module docstring)."""
-
-    thrust_factor: np.ndarray = array_field(np.ones(4))  # -, per rotor (vehicle numbering), relative to nominal
-    com_offset: np.ndarray = array_field(np.zeros(3))  # m, CoM offset from the rotor centroid, body FLU (z not identified)
-    battery_exponent: float = 0.0  # -, thrust ~ (V / v_ref)^battery_exponent
-    v_ref: float = 3.7  # V, reference battery voltage of the nominal thrust map
-    external_force: np.ndarray = array_field(np.zeros(3))  # N, constant, world ENU
-    external_torque: np.ndarray = array_field(np.zeros(3))  # N m, constant, body FLU
-    drag_linear: float = 0.0  # kg/s, extra linear drag along z (already folded into k_drag_z at hover speed)
-    ground_effect_gain: float = 0.0  # -, K_ge of G(h) = 1 / (1 - K_ge (R / 4h)^2)
-    rotor_radius: float = CF_ROTOR_RADIUS  # m, R of the ground effect
-    rotor_drag_moment: float = 0.0  # N m/(m/s), body torque k (v_y, -v_x, 0) from the body FLU velocity
-    effects: tuple = static_field(())  # effect keys in the order the loop added them
-    calibration_source: str = static_field("")
-
-    def validate(self) -> None:
-        super().validate()
-        tf = np.asarray(self.thrust_factor, dtype=float)
-        if tf.shape != (4,):
-            raise ValueError(f"parameter thrust_factor must have shape (4,), got {tf.shape}")
-        require_positive("thrust_factor", tf)
-        for n in ("com_offset", "external_force", "external_torque"):
-            a = np.asarray(getattr(self, n), dtype=float)
-            if a.shape != (3,) or not np.all(np.isfinite(a)):
-                raise ValueError(f"parameter {n} must be a finite 3-vector, got {a.tolist()}")
-        require_positive("v_ref", self.v_ref, "V")
-        require_nonnegative("ground_effect_gain", self.ground_effect_gain)
-        require_positive("rotor_radius", self.rotor_radius, "m")
-
-
-def quad_effect_terms(params: Any, x: Any, w: Any, vbat: Any = None, wind: Any = None) -> tuple[Any, Any, Any]:
-    """(w_eff, f_ext_world, tau_ext_body) implementing the calibrated effects for ``quad_step``.
-
-    ``x`` (13,) state (ENU/FLU), ``w`` (4,) commanded rotor speeds [rad/s], ``vbat`` battery voltage [V]
-    (None: v_ref), ``wind`` (3,) air velocity [m/s, ENU] (None: still air; the drag moment uses the
-    airspeed). Plain QuadParams give (w, 0, 0). Rotor speeds are scaled by sqrt(thrust factor x battery
-    x ground effect) so thrust and rotor torque both scale with the factor.
-    """
-    from sixdof.dynamics.backend import namespace
-    from sixdof.dynamics.rotations import quat_to_rotmat
-
-    xp = namespace(x, w)
-    if not isinstance(params, CalibratedQuadParams):
-        z = xp.zeros(3)
-        return w, z, z
-    V = params.v_ref if vbat is None else vbat
-    h = xp.maximum(x[2], 2.0 * params.rotor_radius)
-    ge = 1.0 / xp.maximum(1.0 - params.ground_effect_gain * (params.rotor_radius / (4.0 * h)) ** 2, 0.05)
-    s = xp.asarray(params.thrust_factor) * (V / params.v_ref) ** params.battery_exponent * ge
-    w_eff = w * xp.sqrt(s)
-    T = params.k_T * xp.sum(w_eff * w_eff)
-    c = xp.asarray(params.com_offset)
-    tau = -xp.cross(c, xp.stack([0.0 * T, 0.0 * T, T])) + xp.asarray(params.external_torque)
-    v_air = x[3:6] if wind is None else x[3:6] - wind
-    v_b = quat_to_rotmat(x[6:10]).T @ v_air  # body FLU airspeed
-    tau = tau + params.rotor_drag_moment * xp.stack([v_b[1], -v_b[0], 0.0 * v_b[0]])
-    return w_eff, xp.asarray(params.external_force), tau
-
-
-def _marine_ext(base: type) -> type:
-    @params_dataclass
-    class Ext(base):  # type: ignore[misc, valid-type]
-        current_ned: np.ndarray = array_field(np.zeros(3))  # m/s, constant ocean current, NED
-        dead_zone: float = 0.0  # N (ROV thrusters) / rad (AUV fins), actuator dead band
-        velocity_bias: np.ndarray = array_field(np.zeros(3))  # m/s, body FRD, velocity-sensor (DVL) bias
-        sensor_delay: float = 0.0  # s, state measurements lag the controls
-        thrust_factor: np.ndarray = array_field(np.ones(8 if base.__name__ == "ROVParams" else 1))  # -, per thruster
-        effects: tuple = static_field(())
-        calibration_source: str = static_field("")
-
-        def validate(self) -> None:
-            super().validate()
-            for n in ("current_ned", "velocity_bias"):
-                a = np.asarray(getattr(self, n), dtype=float)
-                if a.shape != (3,) or not np.all(np.isfinite(a)):
-                    raise ValueError(f"parameter {n} must be a finite 3-vector [m/s], got {a.tolist()}")
-            require_nonnegative("dead_zone", self.dead_zone, "N" if base.__name__ == "ROVParams" else "rad")
-            d = float(self.sensor_delay)
-            if not 0.0 <= d <= SENSOR_DELAY_MAX:
-                raise ValueError(f"parameter sensor_delay must be in [0, {SENSOR_DELAY_MAX}] s, got {d!r}")
-            tf = np.asarray(self.thrust_factor, dtype=float)
-            n_thr = 8 if base.__name__ == "ROVParams" else 1
-            if tf.shape != (n_thr,):
-                raise ValueError(f"parameter thrust_factor must have shape ({n_thr},), got {tf.shape}")
-            require_nonnegative("thrust_factor", tf)
-
-    return Ext
-
-
-def _make_marine_types():
-    from sixdof.dynamics.auv import AUVParams
-    from sixdof.dynamics.rov import ROVParams
-
-    A = _marine_ext(AUVParams)
-    A.__name__ = A.__qualname__ = "CalibratedAUVParams"
-    R = _marine_ext(ROVParams)
-    R.__name__ = R.__qualname__ = "CalibratedROVParams"
-    return A, R
-
-
-CalibratedAUVParams, CalibratedROVParams = _make_marine_types()
 
 
 # ------------------------------------------------------------------------------------------ calibration
@@ -208,24 +91,29 @@ def model_config(model: GreyBoxModel) -> dict[str, Any]:
                 "yaw_per_thrust": model.yaw_per_thrust.tolist(), "body_frame": model.body_frame,
                 "hover_thrust": model.hover_thrust, "rotor_radius": model.rotor_radius, "name": model.name,
                 "v_ref": model.v_ref}
+    if isinstance(model, QuadStateModel):
+        return {"kind": "quad_state", "v_ref": model.v_ref}
     if isinstance(model, MarineModel):
         return {"kind": "marine", "vehicle": model.vehicle}
     raise TypeError(f"unsupported model {type(model).__name__}")
 
 
 def make_model(vehicle: str, config: dict[str, Any] | None = None) -> GreyBoxModel:
-    """The grey-box model of ``vehicle`` ("crazyflie", "px4", "quad", "auv", "rov") from a config dict."""
+    """The grey-box model of ``vehicle`` ("crazyflie", "px4", "quad" (full-state
+    :class:`~sixdof.identify.quad_state_model.QuadStateModel`), "auv", "rov") from a config dict."""
     cfg = dict(config or {})
     if vehicle in ("auv", "rov") or cfg.get("kind") == "marine":
         return MarineModel(cfg.get("vehicle", vehicle))
-    if vehicle in ("crazyflie", "quad", "px4") or cfg.get("kind") == "quad":
+    if vehicle == "quad" or cfg.get("kind") == "quad_state":
+        return QuadStateModel(v_ref=cfg.get("v_ref"))
+    if vehicle in ("crazyflie", "px4") or cfg.get("kind") == "quad":
         if not cfg or vehicle == "crazyflie" and "rotor_xy" not in cfg:
             return QuadModel(v_ref=cfg.get("v_ref", 3.7))
         return QuadModel(thrust_map=cfg["thrust_map"], rotor_xy=np.asarray(cfg["rotor_xy"]),
                          spin_km=np.asarray(cfg["yaw_per_thrust"]), body_frame=cfg["body_frame"],
                          hover_thrust=cfg["hover_thrust"], rotor_radius=cfg["rotor_radius"], name=cfg["name"],
                          v_ref=cfg["v_ref"])
-    raise ValueError(f"unknown vehicle {vehicle!r}; use crazyflie, px4, auv or rov")
+    raise ValueError(f"unknown vehicle {vehicle!r}; use crazyflie, px4, quad, auv or rov")
 
 
 def _location(model: GreyBoxModel, key: str, theta: dict[str, float]) -> dict[str, Any]:
@@ -240,6 +128,11 @@ def _location(model: GreyBoxModel, key: str, theta: dict[str, float]) -> dict[st
     elif e.name == "thruster_loss":
         i = int(e.location["thruster"])
         loc = {"thruster": i, "thrust_factor": theta[f"thrust_factor_{i}"]}
+    elif e.name in ("cg_offset", "cb_offset"):  # marine CG / CB shift, body FRD
+        loc = {"offset_m": [theta[f"{e.name}_{a}"] for a in "xyz"], "offset_frame": model.body_frame}
+    elif e.name == "fin_effectiveness":  # AUV fin pair
+        fin = e.location["fin"]
+        loc = {"fin": fin, "fin_effectiveness": theta[f"fin_effectiveness_{fin}"]}
     elif "axis" in e.location:
         loc = {"axis": e.location["axis"]}
     return loc
@@ -288,7 +181,7 @@ def calibrate(model: GreyBoxModel, parts: Sequence[ModelData], config: Any = Non
 
     cfg = config or LoopConfig()
     data = concat_data(list(parts))
-    if isinstance(model, QuadModel) and "vbat" in data.inputs and data.meta.get("has_vbat", True):
+    if isinstance(model, (QuadModel, QuadStateModel)) and "vbat" in data.inputs and data.meta.get("has_vbat", True):
         model.v_ref = float(np.mean(data.inputs["vbat"][data.use]))
     res = run_loop(model, data, config=cfg)
     sp = effect_spread(model, parts, res.theta, cfg) if spread else {}
@@ -370,68 +263,20 @@ def _params_summary(params: Any) -> dict[str, Any]:
 def to_params(cal: Calibration) -> Any:
     """The vehicle's dynamics parameter object with the calibration applied (see the module docstring)."""
     th = cal.theta
-    keys = tuple(cal.effect_keys)
-    if cal.vehicle in ("crazyflie", "px4"):
-        flip = np.array([1.0, 1.0, 1.0])
-        if cal.vehicle == "crazyflie":
-            base = qd.crazyflie()
-            m = float(base.mass) + th["mass_change"]
-        else:  # PX4: airframe mass/inertia are not in the log: generic Iris (same motor order as PX4 quad-x)
-            base = qd.iris()  # with the identified *relative* effects; FRD -> FLU for offsets and torques
-            m = float(base.mass) * (1.0 + th["mass_change"])
-            flip = np.array([1.0, -1.0, -1.0])
-        tau = th["motor_tau"]
-        ratio = tau / float(base.motor_tau) if tau > 0 else 1.0
-        a, b = CF_PWM_TO_RPM
-        w_hover = float(qd.hover_rotor_speed(base)) if cal.vehicle != "crazyflie" else (a * 40000.0 + b) * 2 * math.pi / 60.0
-        kdz = float(base.k_drag_z) + max(th["drag_linear"], 0.0) / (4.0 * w_hover)
-        bd = np.array([0.0, 0.0, max(th["drag_quadratic"], 0.0)])
-        return CalibratedQuadParams(
-            **{f.name: getattr(base, f.name) for f in dataclasses.fields(qd.QuadParams)
-               if f.name not in ("mass", "motor_tau", "motor_tau_up", "k_drag_z", "body_drag")},
-            mass=max(m, 1e-4), motor_tau=max(tau, 1e-4), motor_tau_up=max(float(base.motor_tau_up) * ratio, 1e-4),
-            k_drag_z=kdz, body_drag=bd,
-            thrust_factor=np.array([th[f"thrust_factor_{i}"] for i in range(1, 5)]),
-            com_offset=flip * np.array([th["com_offset_x"], th["com_offset_y"], 0.0]),
-            battery_exponent=th["battery_exponent"], v_ref=float(cal.model_config.get("v_ref", 3.7)),
-            external_force=np.array([0.0, 0.0, th["external_force_z"]])
-            * (1.0 if cal.vehicle == "crazyflie" else float(base.mass) * float(base.gravity)),
-            external_torque=flip * np.array([th["external_torque_x"], th["external_torque_y"], th["external_torque_z"]])
-            * (1.0 if cal.vehicle == "crazyflie" else float(base.mass) * float(base.gravity)),
-            drag_linear=th["drag_linear"], ground_effect_gain=max(th["ground_effect_gain"], 0.0),
-            rotor_drag_moment=th.get("rotor_drag_moment", 0.0)
-            * (1.0 if cal.vehicle == "crazyflie" else float(base.mass) * float(base.gravity)),
-            effects=keys, calibration_source=cal.source or "")
+    if cal.vehicle in ("crazyflie", "px4", "quad"):
+        model = make_model(cal.vehicle, cal.model_config)
+        return model.vehicle_params(model.theta_from({k: v for k, v in th.items() if k in set(model.names)}))
     if cal.vehicle in ("auv", "rov"):
-        model = MarineModel(cal.vehicle)
-        base = model.params
-        ext = dict(current_ned=np.array([th["current_n"], th["current_e"], 0.0]), dead_zone=th["dead_zone"],
-                   velocity_bias=np.array([th["velocity_bias_u"], th["velocity_bias_v"], th["velocity_bias_w"]]),
-                   sensor_delay=th["sensor_delay"],
-                   thrust_factor=np.array([th[f"thrust_factor_{i}"] for i in range(1, model.n_thrusters + 1)]),
-                   effects=keys, calibration_source=cal.source or "")
-        fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
-        if cal.vehicle == "rov":
-            fields.update(B=float(base.B) + th["buoyancy_offset"],
-                          added_mass=np.asarray(base.added_mass) * th["added_mass_scale"],
-                          damping_linear=np.asarray(base.damping_linear) * th["damping_linear_scale"],
-                          damping_quadratic=np.asarray(base.damping_quadratic) * th["damping_quadratic_scale"])
-            return CalibratedROVParams(**fields, **ext)
-        rho_g = float(base.rho) * float(base.gravity)
-        s = th["damping_quadratic_scale"]
-        fields.update(volume=float(base.volume) + th["buoyancy_offset"] / rho_g,
-                      M_A=np.asarray(base.M_A) * th["added_mass_scale"],
-                      D_lin=np.asarray(base.D_lin) * th["damping_linear_scale"],
-                      D_quad=np.asarray(base.D_quad) * s, crossflow_cd=float(base.crossflow_cd) * s,
-                      hull_cd0=float(base.hull_cd0) * s)
-        return CalibratedAUVParams(**fields, **ext)
+        model = make_model(cal.vehicle, cal.model_config)
+        return model.vehicle_params(model.theta_from({k: v for k, v in th.items() if k in set(model.names)}))
     raise ValueError(f"unknown vehicle {cal.vehicle!r} in calibration")
 
 
 def load(path: str | Path) -> Any:
     """``sixdof.identify.load("calibrated.json")``: the calibrated dynamics parameters of the vehicle.
 
-    Returns a :class:`CalibratedQuadParams` (a QuadParams; pass it as ``vehicle=`` to the quad envs),
-    :class:`CalibratedAUVParams` or :class:`CalibratedROVParams`; ``.effects`` lists the added effects.
+    Returns a :class:`~sixdof.dynamics.quadcopter.QuadParams` with ``.effects`` set (pass it as ``params=`` to
+    the quad envs), or an :class:`~sixdof.dynamics.auv.AUVParams` / :class:`~sixdof.dynamics.rov.ROVParams` with ``.effects`` set (pass
+    it as ``params=`` to the marine envs).
     """
     return to_params(load_calibration(path))

@@ -1,8 +1,17 @@
-"""Grey-box Fossen 6-DoF marine model of the calibration loop (REMUS 100 AUV, BlueROV2 Heavy ROV; NED/FRD)."""
+"""Grey-box Fossen 6-DoF marine model of the calibration loop (REMUS 100 AUV, BlueROV2 Heavy ROV; NED/FRD).
+
+The model has no equations of its own: every parameter names its ``path`` in the vehicle's dynamics
+parameters (``"effects.current_ned[0]"``, ``"effects.thrust_factor[4]"``, ...), the fitted vector is mapped by
+:func:`sixdof.identify.mapping.params_from_theta` into an :class:`~sixdof.dynamics.auv.AUVParams` /
+:class:`~sixdof.dynamics.rov.ROVParams` with ``.effects`` set, and the prediction is the vehicle's one
+derivative (:func:`sixdof.dynamics.auv.auv_derivative` / :func:`sixdof.dynamics.rov.rov_derivative`, which
+apply the physical and actuator effects) on those parameters. The sensor effects are undone on the data with
+the dynamics' sensor functions (:func:`sixdof.dynamics.marine_effects.measured_velocity`,
+:func:`~sixdof.dynamics.marine_effects.sensor_delay`).
+"""
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, Sequence
 
 import numpy as np
@@ -10,22 +19,34 @@ import numpy as np
 from sixdof.identify.greybox import GreyBoxModel
 from sixdof.identify.model_data import Effect, ModelData, ParamSpec
 
-__all__ = ["MarineModel"]
+__all__ = ["MarineModel", "marine_registry"]
+
+_XYZ = "xyz"
+
+
+def marine_registry(vehicle: str) -> Any:
+    """The dynamics' effect registry of ``vehicle`` ("auv": AUV_EFFECTS, "rov": ROV_EFFECTS)."""
+    from sixdof.dynamics.marine_effects import AUV_EFFECTS, ROV_EFFECTS
+
+    if vehicle not in ("auv", "rov"):
+        raise ValueError(f"vehicle must be 'auv' or 'rov', got {vehicle!r}")
+    return AUV_EFFECTS if vehicle == "auv" else ROV_EFFECTS
 
 
 class MarineModel(GreyBoxModel):
     """Fossen 6-DoF marine model (``vehicle`` "auv" = REMUS 100, "rov" = BlueROV2 Heavy), equation error on
     the body acceleration: measured ``nu_dot`` (smoothed derivative of the measured body velocity) vs
-    ``nu_dot`` of :func:`sixdof.dynamics.auv.auv_derivative` / :func:`sixdof.dynamics.rov.rov_derivative` at the
-    measured state with the effects applied (NED world, FRD body; channels du, dv, dw [m/s^2], dp, dq, dr
-    [rad/s^2]). Evaluated with JAX (``jax.vmap`` over samples, one ``jit`` per model and data length).
+    ``nu_dot`` of the vehicle's derivative on :meth:`vehicle_params` (theta) at the measured state (NED world,
+    FRD body; channels du, dv, dw [m/s^2], dp, dq, dr [rad/s^2]). JAX: ``jax.vmap`` over samples, one ``jit``
+    per model and data length.
 
-    Effects (each neutral at 0 or 1): ``ocean_current`` (NED north/east current [m/s]), ``buoyancy_offset``
-    (Delta B [N]), ``added_mass_mismatch`` (scale of M_A), ``linear_damping_mismatch`` /
-    ``quadratic_damping_mismatch`` (scales of the linear / quadratic hull damping), ``actuator_dead_zone``
-    (ROV: thruster force dead band [N]; AUV: fin dead band [rad]), ``velocity_sensor_bias`` (body-frame
-    DVL bias [m/s] on u, v, w), ``sensor_delay`` (state measurements lag the controls [s]), ``thruster_loss``
-    (ROV: thrust factor of thruster i, 1-based; AUV: propeller thrust factor).
+    Library (parameter names -> effect path; each neutral at 0 or 1): ``ocean_current`` (current_n, current_e
+    [m/s] -> ``current_ned[0:2]``), ``buoyancy_offset`` [N], ``cg_offset`` / ``cb_offset`` (x, y, z [m, FRD]),
+    ``added_mass_mismatch``, ``linear_damping_mismatch``, ``quadratic_damping_mismatch`` (scales),
+    ``actuator_dead_zone`` (dead_zone -> ``dead_band``: ROV thruster force [N], AUV fins [rad]),
+    ``velocity_sensor_bias`` (DVL bias u, v, w [m/s]), ``sensor_delay`` [s], ``thruster_loss`` (ROV:
+    thrust_factor_i -> ``thrust_factor[i-1]``, i 1-based; AUV: thrust_factor_1 -> ``propeller_factor``), AUV
+    only: ``fin_effectiveness@rudder`` / ``@stern`` (lift scale of a fin pair) and ``hull_lift_mismatch``.
     """
 
     kind = "marine"
@@ -39,112 +60,127 @@ class MarineModel(GreyBoxModel):
         from sixdof.dynamics import rov as _rov
         from sixdof.dynamics.marine_effects import SENSOR_DELAY_MAX
 
-        if vehicle not in ("auv", "rov"):
-            raise ValueError(f"vehicle must be 'auv' or 'rov', got {vehicle!r}")
+        self.registry = marine_registry(vehicle)
         self.vehicle = vehicle
         self.params = params if params is not None else (_auv.remus100() if vehicle == "auv" else _rov.bluerov2_heavy())
         self._mod = _auv if vehicle == "auv" else _rov
+        rov = vehicle == "rov"
         S: list[ParamSpec] = []
-        S.append(ParamSpec("current_n", "m/s", 0.0, -2.0, 2.0, 0.05, "ocean current, north (NED x)"))
-        S.append(ParamSpec("current_e", "m/s", 0.0, -2.0, 2.0, 0.05, "ocean current, east (NED y)"))
+        S.append(ParamSpec("current_n", "m/s", 0.0, -2.0, 2.0, 0.05, "ocean current, north (NED x)",
+                           "effects.current_ned[0]"))
+        S.append(ParamSpec("current_e", "m/s", 0.0, -2.0, 2.0, 0.05, "ocean current, east (NED y)",
+                           "effects.current_ned[1]"))
         W = float(self.params.mass) * 9.81
-        S.append(ParamSpec("buoyancy_offset", "N", 0.0, -0.5 * W, 0.5 * W, 0.01 * W, "buoyancy change Delta B"))
-        S.append(ParamSpec("added_mass_scale", "1", 1.0, 0.1, 5.0, 0.1, "added-mass matrix scale"))
-        S.append(ParamSpec("damping_linear_scale", "1", 1.0, 0.0, 10.0, 0.1, "linear damping scale"))
-        S.append(ParamSpec("damping_quadratic_scale", "1", 1.0, 0.0, 10.0, 0.1, "quadratic damping scale"))
-        if vehicle == "rov":
-            S.append(ParamSpec("dead_zone", "N", 0.0, 0.0, 20.0, 0.5, "thruster force dead band"))
+        S.append(ParamSpec("buoyancy_offset", "N", 0.0, -0.5 * W, 0.5 * W, 0.01 * W, "buoyancy change Delta B",
+                           "effects.buoyancy_offset"))
+        # CG / CB shifts: a payload or ballast moved (bounds ~ 1/10 of the frame: BlueROV2 0.46 m wide, REMUS
+        # 0.19 m diameter, 1.6 m long)
+        lim = (0.05, 0.05, 0.05) if rov else (0.1, 0.02, 0.02)
+        for which, what in (("cg", "centre of gravity"), ("cb", "centre of buoyancy")):
+            for j, ax in enumerate(_XYZ):
+                S.append(ParamSpec(f"{which}_offset_{ax}", "m", 0.0, -lim[j], lim[j], 0.002,
+                                   f"{what} shift along body {ax} (FRD)", f"effects.{which}_offset[{j}]"))
+        S.append(ParamSpec("added_mass_scale", "1", 1.0, 0.1, 5.0, 0.1, "added-mass matrix scale",
+                           "effects.added_mass_scale"))
+        S.append(ParamSpec("damping_linear_scale", "1", 1.0, 0.0, 10.0, 0.1, "linear damping scale",
+                           "effects.damping_linear_scale"))
+        S.append(ParamSpec("damping_quadratic_scale", "1", 1.0, 0.0, 10.0, 0.1, "quadratic damping scale",
+                           "effects.damping_quadratic_scale"))
+        if rov:
+            S.append(ParamSpec("dead_zone", "N", 0.0, 0.0, 20.0, 0.5, "thruster force dead band", "effects.dead_band"))
         else:
-            S.append(ParamSpec("dead_zone", "rad", 0.0, 0.0, 0.2, 0.005, "fin deflection dead band"))
-        for ax in "uvw":
-            S.append(ParamSpec(f"velocity_bias_{ax}", "m/s", 0.0, -0.5, 0.5, 0.01, f"velocity sensor bias on {ax}"))
-        S.append(ParamSpec("sensor_delay", "s", 0.0, 0.0, SENSOR_DELAY_MAX, 0.01, "measurement delay relative to the controls"))
-        n_thr = 8 if vehicle == "rov" else 1
+            S.append(ParamSpec("dead_zone", "rad", 0.0, 0.0, 0.2, 0.005, "fin deflection dead band",
+                               "effects.dead_band"))
+        for j, ax in enumerate("uvw"):
+            S.append(ParamSpec(f"velocity_bias_{ax}", "m/s", 0.0, -0.5, 0.5, 0.01, f"velocity sensor bias on {ax}",
+                               f"effects.velocity_bias[{j}]"))
+        S.append(ParamSpec("sensor_delay", "s", 0.0, 0.0, SENSOR_DELAY_MAX, 0.01,
+                           "measurement delay relative to the controls", "effects.sensor_delay"))
+        n_thr = 8 if rov else 1
         self.n_thrusters = n_thr
         for i in range(1, n_thr + 1):
             S.append(ParamSpec(f"thrust_factor_{i}", "1", 1.0, 0.0, 1.6, 0.1,
-                               f"thruster {i} thrust relative to nominal" if vehicle == "rov" else "propeller thrust factor"))
+                               f"thruster {i} thrust relative to nominal" if rov else "propeller thrust factor",
+                               f"effects.thrust_factor[{i - 1}]" if rov else "effects.propeller_factor"))
+        if not rov:
+            for j, fin in enumerate(("rudder", "stern")):
+                S.append(ParamSpec(f"fin_effectiveness_{fin}", "1", 1.0, 0.0, 2.0, 0.05,
+                                   f"lift of the {fin} pair relative to nominal", f"effects.fin_effectiveness[{j}]"))
+            S.append(ParamSpec("hull_lift_scale", "1", 1.0, 0.0, 5.0, 0.1, "hull lift slope relative to nominal",
+                               "effects.hull_lift_scale"))
         self.specs = S
         E: dict[str, Effect] = {}
-        E["ocean_current"] = Effect("ocean_current", "ocean_current", ("current_n", "current_e"),
-                                    "constant horizontal ocean current (NED)")
-        E["buoyancy_offset"] = Effect("buoyancy_offset", "buoyancy_offset", ("buoyancy_offset",),
-                                      "buoyancy differs from nominal (ballast, trapped air, water density)")
-        E["added_mass_mismatch"] = Effect("added_mass_mismatch", "added_mass_mismatch", ("added_mass_scale",),
-                                          "added mass differs from nominal")
-        E["linear_damping_mismatch"] = Effect("linear_damping_mismatch", "linear_damping_mismatch",
-                                              ("damping_linear_scale",), "linear damping differs from nominal")
-        E["quadratic_damping_mismatch"] = Effect("quadratic_damping_mismatch", "quadratic_damping_mismatch",
-                                                 ("damping_quadratic_scale",), "quadratic damping differs from nominal")
-        E["actuator_dead_zone"] = Effect("actuator_dead_zone", "actuator_dead_zone", ("dead_zone",),
-                                         "actuator dead band" + (" (thrusters)" if vehicle == "rov" else " (fins)"))
-        E["velocity_sensor_bias"] = Effect("velocity_sensor_bias", "velocity_sensor_bias",
-                                           ("velocity_bias_u", "velocity_bias_v", "velocity_bias_w"),
-                                           "constant bias of the body-velocity sensor (DVL)")
-        E["sensor_delay"] = Effect("sensor_delay", "sensor_delay", ("sensor_delay",),
-                                   "state measurements delayed relative to the control inputs")
+
+        def add(key: str, name: str, params: tuple[str, ...], desc: str, loc: dict | None = None, prior: int = 0):
+            E[key] = Effect(key, name, params, desc, loc or {}, prior=prior)
+
+        add("ocean_current", "ocean_current", ("current_n", "current_e"), "constant horizontal ocean current (NED)")
+        add("buoyancy_offset", "buoyancy_offset", ("buoyancy_offset",),
+            "buoyancy differs from nominal (ballast, trapped air, water density)")
+        # W = B nominally: a CG and a CB shift give nearly the same restoring moment (only M_RB tells them
+        # apart); on a tie the loop prefers the CG shift (a moved payload)
+        add("cg_offset", "cg_offset", tuple(f"cg_offset_{a}" for a in _XYZ),
+            "centre of gravity shifted (payload moved)", {"offset_m": "fitted", "offset_frame": "FRD"})
+        add("cb_offset", "cb_offset", tuple(f"cb_offset_{a}" for a in _XYZ),
+            "centre of buoyancy shifted (floats / ballast moved)", {"offset_m": "fitted", "offset_frame": "FRD"},
+            prior=1)
+        add("added_mass_mismatch", "added_mass_mismatch", ("added_mass_scale",), "added mass differs from nominal")
+        add("linear_damping_mismatch", "linear_damping_mismatch", ("damping_linear_scale",),
+            "linear damping differs from nominal")
+        add("quadratic_damping_mismatch", "quadratic_damping_mismatch", ("damping_quadratic_scale",),
+            "quadratic damping differs from nominal")
+        add("actuator_dead_zone", "actuator_dead_zone", ("dead_zone",),
+            "actuator dead band" + (" (thrusters)" if rov else " (fins)"))
+        add("velocity_sensor_bias", "velocity_sensor_bias", ("velocity_bias_u", "velocity_bias_v", "velocity_bias_w"),
+            "constant bias of the body-velocity sensor (DVL)")
+        add("sensor_delay", "sensor_delay", ("sensor_delay",), "state measurements delayed relative to the control inputs")
         for i in range(1, n_thr + 1):
-            key = f"thruster_loss@{i}" if vehicle == "rov" else "thruster_loss"
-            E[key] = Effect(key, "thruster_loss", (f"thrust_factor_{i}",),
-                            f"thruster {i} produces a different thrust" if vehicle == "rov" else "propeller thrust loss",
-                            {"thruster": i} if vehicle == "rov" else {"thruster": 1})
+            key = f"thruster_loss@{i}" if rov else "thruster_loss"
+            add(key, "thruster_loss", (f"thrust_factor_{i}",),
+                f"thruster {i} produces a different thrust" if rov else "propeller thrust loss", {"thruster": i})
+        if not rov:
+            for fin in ("rudder", "stern"):
+                add(f"fin_effectiveness@{fin}", "fin_effectiveness", (f"fin_effectiveness_{fin}",),
+                    f"{fin} pair lift differs from nominal (damage, fouling, stall)", {"fin": fin})
+            add("hull_lift_mismatch", "hull_lift_mismatch", ("hull_lift_scale",),
+                "hull lift differs from nominal (appendages, trim)")
         self.effects = E
         self.nominal_free = []
         self._compiled: dict[int, Any] = {}
 
+    # -- the one mapping into the dynamics
+    def vehicle_params(self, theta: Any, *, keep_neutral: bool = False) -> Any:
+        """The vehicle's dynamics parameters (``.effects`` set) for ``theta`` (vector in :attr:`names` order, or
+        a dict name -> value; numpy values or JAX tracers): :func:`~sixdof.identify.mapping.params_from_theta`."""
+        from sixdof.identify.mapping import params_from_theta
+
+        if isinstance(theta, dict):
+            theta = {**self.theta_dict(self.neutral()), **theta}
+        return params_from_theta(self.params, self.specs, theta, self.registry, keep_neutral=keep_neutral)
+
+    def derivative(self, x: Any, u: Any, params: Any) -> Any:
+        """The vehicle's state derivative (13) at true state ``x`` and raw actuator outputs ``u`` (still water
+        apart from the ``current_ned`` effect)."""
+        return (self._mod.auv_derivative if self.vehicle == "auv" else self._mod.rov_derivative)(x, u, params)
+
     # -- JAX model
     def _build(self, n: int):
-        import jax
         import jax.numpy as jnp
 
-        from sixdof.dynamics.marine_effects import auv_control_effects, rov_thrust_effects
+        from sixdof.identify.quad_model import enable_x64
 
-        mod = self._mod
-        base = self.params
-        names = self.names
-        vehicle = self.vehicle
-        n_thr = self.n_thrusters
+        jax = enable_x64()  # float64 like the envs' numpy backend
 
-        def one(theta, x, u_now, u_prev_frac):
-            th = {k: theta[i] for i, k in enumerate(names)}
-            # delayed controls are interpolated outside; here u is the (already delayed) control
-            u = u_now
-            bias = jnp.stack([th["velocity_bias_u"], th["velocity_bias_v"], th["velocity_bias_w"]])
-            nu = x[7:13] - jnp.concatenate([bias, jnp.zeros(3)])
-            xs = jnp.concatenate([x[:7], nu])
-            vc = jnp.stack([th["current_n"], th["current_e"], 0.0 * th["current_n"]])
-            dz = th["dead_zone"]
-            if vehicle == "rov":
-                k = jnp.stack([th[f"thrust_factor_{i}"] for i in range(1, n_thr + 1)])
-                ud = rov_thrust_effects(u, dz, k)
-                p = dataclasses.replace(
-                    base,
-                    B=base.B + th["buoyancy_offset"],
-                    added_mass=jnp.asarray(base.added_mass) * th["added_mass_scale"],
-                    damping_linear=jnp.asarray(base.damping_linear) * th["damping_linear_scale"],
-                    damping_quadratic=jnp.asarray(base.damping_quadratic) * th["damping_quadratic_scale"],
-                )
-                d = mod.rov_derivative(xs, ud, p, vc)
-            else:
-                ud = auv_control_effects(u, dz, th["thrust_factor_1"])  # fin dead band, sqrt(k) shaft speed
-                rho_g = base.rho * base.gravity
-                p = dataclasses.replace(
-                    base,
-                    volume=base.volume + th["buoyancy_offset"] / rho_g,
-                    M_A=jnp.asarray(base.M_A) * th["added_mass_scale"],
-                    D_lin=jnp.asarray(base.D_lin) * th["damping_linear_scale"],
-                    D_quad=jnp.asarray(base.D_quad) * th["damping_quadratic_scale"],
-                    crossflow_cd=base.crossflow_cd * th["damping_quadratic_scale"],
-                    hull_cd0=base.hull_cd0 * th["damping_quadratic_scale"],
-                )
-                d = mod.auv_derivative(xs, ud, p, vc)
-            return d[7:13]
+        from sixdof.dynamics.marine_effects import measured_velocity, sensor_delay
 
         def pred(theta, X, U, t_rel):
-            # sensor delay d: the measured state at t belongs to true time t - d, so pair it with u(t - d)
-            d = theta[names.index("sensor_delay")]
-            Ud = _shift(U, t_rel, d)
-            return jax.vmap(one, in_axes=(None, 0, 0, None))(theta, X, Ud, 0.0)
+            p = self.vehicle_params(theta)
+            # sensor effects, undone on the measured data: DVL bias (measured = true + bias) ...
+            bias = measured_velocity(jnp.zeros(6, dtype=X.dtype), p)
+            Xt = jnp.concatenate([X[:, :7], X[:, 7:13] - bias[None, :]], axis=1)
+            # ... and delay d: the measured state at t is the true one of t - d, so pair it with u(t - d)
+            Ud = _shift(U, t_rel, sensor_delay(p))
+            return jax.vmap(lambda x, u: self.derivative(x, u, p)[7:13])(Xt, Ud)
 
         def _shift(U, t_rel, d):
             # linear interpolation of U (N, m) at t - d along the sample grid (t_rel: sample index * dt)
@@ -198,5 +234,3 @@ class MarineModel(GreyBoxModel):
         if J.shape[2] == 0:
             return J
         return data.filt(J)
-
-

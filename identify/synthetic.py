@@ -12,8 +12,10 @@
 Effects are given as ``{parameter name: true value}`` in the layout of the matching model
 (:class:`~sixdof.identify.quad_model.QuadModel` / :class:`~sixdof.identify.marine_model.MarineModel`), e.g.
 ``{"thrust_factor_3": 0.8}``, ``{"com_offset_x": 0.004, "com_offset_y": -0.003}``. The plant implements
-them physically (rotor speed scaled by sqrt(k), CoM torque -c x T, mass in QuadParams, drag forces in
-f_ext_world / body_drag, motor lag on thrust, ground effect on thrust, ...), not through the fitted model.
+them in the plant through the dynamics' one quad model: the parameter names are mapped through the QuadModel
+specs' paths into a :class:`~sixdof.dynamics.quadcopter.QuadParams` (``mass``, ``motor_tau``, ``body_drag``,
+``effects``), stepped by :func:`~sixdof.dynamics.quadcopter.quad_step` with the battery voltage as ``vbat``
+and the library's rotor-speed lag.
 ``{"pendulum_mass": m}`` (kg; with ``pendulum_length`` [m, default 0.63] and ``pendulum_theta0`` [rad,
 default 0.15]) hangs a swinging load near M3: an effect outside the library, which the loop must report as an
 unexplained periodic residual near f = sqrt(g/L) / 2 pi.
@@ -22,7 +24,6 @@ Noise comes from ``numpy.random.default_rng(seed)`` drawn before the JAX scan.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from functools import lru_cache
 from typing import Any
@@ -30,7 +31,6 @@ from typing import Any
 import numpy as np
 
 from sixdof.dynamics import quadcopter as qd
-from sixdof.identify.quad_model import CF_PWM_TO_RPM, CF_ROTOR_RADIUS, CF_V_REF
 from sixdof.identify.model_data import ModelData
 from sixdof.identify.logs import FlightLog, Signal
 
@@ -94,7 +94,7 @@ def effect_of_params(values: dict[str, float], model: Any) -> str | None:
         return None
     keys = set(values)
     for e in model.effects.values():
-        if set(e.params) == keys or (e.name in ("com_offset", "velocity_sensor_bias", "ocean_current")
+        if set(e.params) == keys or (e.name in ("com_offset", "velocity_sensor_bias", "ocean_current", "cg_offset", "cb_offset")
                                      and keys <= set(e.params)):
             return e.key
     raise ValueError(f"no effect of {type(model).__name__} has the parameters {sorted(keys)}")
@@ -141,24 +141,30 @@ def crazyflie_reference(profile: str = "rich", dt: float = 0.005) -> dict[str, n
 
 
 # ----------------------------------------------------------------------------------------- crazyflie
-_QUAD_TRUE_KEYS = ("battery_exponent", "thrust_factor_1", "thrust_factor_2", "thrust_factor_3", "thrust_factor_4",
-                   "com_offset_x", "com_offset_y", "mass_change", "drag_linear", "drag_quadratic", "motor_tau",
-                   "external_force_z", "external_torque_x", "external_torque_y", "external_torque_z",
-                   "ground_effect_gain", "rotor_drag_moment", "pendulum_mass", "pendulum_length", "pendulum_theta0")
+#: effect parameters of the synthetic plant that are outside the library (a hanging load), with defaults
+_PENDULUM_KEYS = {"pendulum_mass": 0.0, "pendulum_length": 0.63, "pendulum_theta0": 0.15}
 
 
-def _quad_truth(effects: dict[str, float] | None, base: qd.QuadParams) -> dict[str, float]:
-    t = {k: 0.0 for k in _QUAD_TRUE_KEYS}
-    for i in range(1, 5):
-        t[f"thrust_factor_{i}"] = 1.0
-    t["motor_tau"] = float(base.motor_tau)
-    t["pendulum_length"] = 0.63
-    t["pendulum_theta0"] = 0.15
+def _quad_truth(effects: dict[str, float] | None, base: qd.QuadParams) -> tuple[dict[str, float], qd.QuadParams]:
+    """(truth dict, true plant QuadParams): the QuadModel parameters named in ``effects`` mapped through their
+    spec paths by :func:`sixdof.identify.mapping.params_from_theta` (the same mapping as the fit), plus the
+    pendulum-load values."""
+    from sixdof.identify.quad_model import QuadModel
+
+    model = QuadModel(base)
+    pend = dict(_PENDULUM_KEYS)
+    vals = {}
     for k, v in (effects or {}).items():
-        if k not in t:
-            raise ValueError(f"unknown quad effect parameter {k!r}; known: {sorted(t)}")
-        t[k] = float(v)
-    return t
+        if k in pend:
+            pend[k] = float(v)
+        elif k in model.names:
+            vals[k] = float(v)
+        else:
+            raise ValueError(f"unknown quad effect parameter {k!r}; known: {sorted(model.names + list(pend))}")
+    theta = model.theta_from(vals)
+    truth = model.theta_dict(theta)
+    truth.update(pend)
+    return truth, model.vehicle_params(theta)
 
 
 @lru_cache(maxsize=4)
@@ -166,35 +172,29 @@ def _quad_sim_fn(dt: float, n_sub: int):
     import jax
     import jax.numpy as jnp
 
+    from sixdof.dynamics.actuators import ActuatorParams, actuator_init, actuator_step
     from sixdof.dynamics.mixer import mixer_matrix
     from sixdof.dynamics.rotations import quat_to_euler, quat_to_rotmat
 
-    a_pwm, b_pwm = CF_PWM_TO_RPM
-    rpm2rad = 2.0 * math.pi / 60.0
-
-    def run(x0, ref_p, ref_v, ref_a, noise, vbat_oc, truth, plant_p, ctrl_p):
-        k_T = ctrl_p.k_T
+    def run(x0, ref_p, ref_v, ref_a, noise, vbat_oc, pend_p, plant_p, ctrl_p):
         J = jnp.asarray(ctrl_p.inertia)
         m_c = ctrl_p.mass
         g = ctrl_p.gravity
         Minv = mixer_matrix(ctrl_p)
-        kf = jnp.stack([truth["thrust_factor_1"], truth["thrust_factor_2"], truth["thrust_factor_3"],
-                        truth["thrust_factor_4"]])
-        c_off = jnp.stack([truth["com_offset_x"], truth["com_offset_y"], 0.0])
-        tau_ext = jnp.stack([truth["external_torque_x"], truth["external_torque_y"], truth["external_torque_z"]])
         Kp = jnp.array([4.0, 4.0, 7.0])
         Kd = jnp.array([3.5, 3.5, 5.0])
         Ki = jnp.array([1.0, 1.0, 3.0])
         Kpa = jnp.array([260.0, 260.0, 90.0])
         Kda = jnp.array([24.0, 24.0, 14.0])
         Kia = jnp.array([250.0, 250.0, 60.0])
+        # plant motors: the library's first-order rotor-speed lag with the true time constant
+        motor_p = ActuatorParams(tau=plant_p.motor_tau * jnp.ones(4), u_min=0.0, u_max=plant_p.w_max)
 
         r_att = jnp.array([-0.03, 0.03, -0.01])  # m, FLU: string attachment near M3 (rear left), below the CG
-        mp = truth["pendulum_mass"]
-        Lp = truth["pendulum_length"]
+        mp, Lp = pend_p[0], pend_p[1]
 
         def step(carry, inp):
-            x, ip, ia, Tm, pend, v_prev = carry
+            x, ip, ia, mot, Tsum_prev, pend, v_prev = carry
             pr, vr, ar, nz, voc = inp
             p, v, q, om = x[0:3], x[3:6], x[6:10], x[10:13]
             eul = quat_to_euler(q)
@@ -220,18 +220,10 @@ def _quad_sim_fn(dt: float, n_sub: int):
             tau = J @ alpha
             w2 = Minv @ jnp.concatenate([jnp.reshape(T, (1,)), tau])
             w2 = jnp.clip(w2, 0.0, ctrl_p.w_max**2)
-            rpm = jnp.sqrt(w2) / rpm2rad
-            pwm = jnp.round(jnp.clip((rpm - b_pwm) / a_pwm, 0.0, 65535.0))
-            # plant: nominal map, then the true effects on each rotor's thrust
-            w_nom = (a_pwm * pwm + b_pwm) * rpm2rad
-            T_nom = k_T * w_nom**2
-            Tsum_prev = jnp.sum(Tm)
+            pwm = jnp.round(jnp.clip(qd.crazyflie_speed_to_pwm(jnp.sqrt(w2)), 0.0, 65535.0))
+            # plant: Förster map, rotor-speed lag, then the one quad model with the true effects and battery
+            w_nom = qd.crazyflie_pwm_to_speed(pwm)
             V = voc - 0.30 * Tsum_prev / (m_c * g)
-            h = jnp.clip(p[2], 2.0 * CF_ROTOR_RADIUS, None)
-            ge = 1.0 / jnp.clip(1.0 - truth["ground_effect_gain"] * (CF_ROTOR_RADIUS / (4.0 * h)) ** 2, 0.05, None)
-            T_tgt = T_nom * kf * jnp.exp(truth["battery_exponent"] * jnp.log(V / CF_V_REF)) * ge
-            h_sub = dt / n_sub
-            am = jnp.exp(-h_sub / truth["motor_tau"])
             # hanging load: small-angle spherical pendulum driven by the suspension-point acceleration
             a_s = (v - v_prev) / dt
             th_p, om_p = pend[0:2], pend[2:4]
@@ -239,27 +231,24 @@ def _quad_sim_fn(dt: float, n_sub: int):
             th_p = th_p + dt * om_p
             pend = jnp.concatenate([th_p, om_p])
             F_str = mp * (g + a_s[2]) * jnp.stack([jnp.sin(th_p[0]), jnp.sin(th_p[1]), -jnp.cos(th_p[0]) * jnp.cos(th_p[1])])
-            Rq = quat_to_rotmat(q)
-            v_b = Rq.T @ v  # body FLU velocity: blade-flapping / rotor-drag moment k (v_y, -v_x, 0)
-            tau_drag = truth["rotor_drag_moment"] * jnp.stack([v_b[1], -v_b[0], 0.0])
-            tau_ext_all = tau_ext + jnp.cross(r_att, Rq.T @ F_str) + tau_drag
+            tau_str = jnp.cross(r_att, quat_to_rotmat(q).T @ F_str)
             x_new = x
+            h_sub = dt / n_sub
+            Tsum = 0.0 * V
             for _ in range(n_sub):  # commands held over the control period; lag and rigid body per substep
-                Tm_next = am * Tm + (1.0 - am) * T_tgt
-                Tmid = 0.5 * (Tm + Tm_next)
-                w = jnp.sqrt(jnp.clip(Tmid, 0.0, None) / k_T)
-                tau_com = -jnp.cross(c_off, jnp.stack([0.0, 0.0, jnp.sum(Tmid)]))
-                f_ext = (-truth["drag_linear"] * x_new[3:6] + jnp.stack([0.0, 0.0, truth["external_force_z"]])
-                         + F_str)
-                x_new = qd.quad_step(x_new, w, plant_p, h_sub, f_ext_world=f_ext, tau_ext_body=tau_com + tau_ext_all)
-                Tm = Tm_next
+                w_prev = mot.output
+                mot, w_next = actuator_step(mot, w_nom, motor_p, h_sub)
+                w = 0.5 * (w_prev + w_next)
+                x_new = qd.quad_step(x_new, w, plant_p, h_sub, f_ext_world=F_str, tau_ext_body=tau_str, vbat=V)
+                Tsum = Tsum + jnp.sum(qd.rotor_thrusts(w, x_new, plant_p, V)) / n_sub
             acc = (x_new[3:6] - v) / dt
             out = jnp.concatenate([pwm, jnp.reshape(V, (1,)), p, v, acc, eul])
-            return (x_new, ip, ia, Tm, pend, v), out
+            return (x_new, ip, ia, mot, Tsum, pend, v), out
 
-        Tm0 = jnp.full(4, m_c * g / 4.0)
-        th0 = truth["pendulum_theta0"]
-        init = (x0, jnp.zeros(3), jnp.zeros(3), Tm0, jnp.stack([th0, 0.6 * th0, 0.0, 0.0]), x0[3:6])
+        w_h = jnp.sqrt(m_c * g / (4.0 * ctrl_p.k_T)) * jnp.ones(4)
+        th0 = pend_p[2]
+        init = (x0, jnp.zeros(3), jnp.zeros(3), actuator_init(motor_p, w_h), m_c * g,
+                jnp.stack([th0, 0.6 * th0, 0.0, 0.0]), x0[3:6])
         _, outs = jax.lax.scan(step, init, (ref_p, ref_v, ref_a, noise, vbat_oc))
         return outs
 
@@ -289,15 +278,13 @@ def simulate_crazyflie(
     over the flight, 0.3 V sag at hover load. Logged at ``log_rate`` Hz (PWM = motor command, no firmware
     battery compensation), with one second on the ground (motors off) before and after.
     ``metadata["truth"]`` holds the true parameter values; the battery effect's reference voltage is
-    :data:`~sixdof.identify.quad_model.CF_V_REF` (3.7 V, about the mean airborne voltage of the default battery).
+    ``params.v_ref`` (:data:`~sixdof.dynamics.quadcopter.CF_V_REF`, 3.7 V).
     """
     import jax.numpy as jnp
 
     base = params if params is not None else qd.crazyflie()
-    truth = _quad_truth(effects, base)
-    plant = dataclasses.replace(base, isa_density=False, mass=float(base.mass) + truth["mass_change"],
-                                body_drag=np.full(3, truth["drag_quadratic"]))
-    ctrl = dataclasses.replace(base, isa_density=False)
+    truth, plant = _quad_truth(effects, base)
+    ctrl = base
     ref = crazyflie_reference(profile, sim_dt)
     n = ref["p"].shape[0]
     rng = np.random.default_rng(seed)
@@ -306,9 +293,9 @@ def simulate_crazyflie(
     voc = v_start - v_drop * tt / tt[-1]
     x0 = qd.make_state(ref["p"][0])
     fn = _quad_sim_fn(float(sim_dt), int(substeps))
-    tr = {k: jnp.asarray(v) for k, v in truth.items()}
+    pend = jnp.asarray([truth["pendulum_mass"], truth["pendulum_length"], truth["pendulum_theta0"]])
     outs = np.asarray(fn(jnp.asarray(x0), jnp.asarray(ref["p"]), jnp.asarray(ref["v"]), jnp.asarray(ref["a"]),
-                         jnp.asarray(noise), jnp.asarray(voc), tr, plant, ctrl))
+                         jnp.asarray(noise), jnp.asarray(voc), pend, plant, ctrl))
     if not np.all(np.isfinite(outs)):
         raise RuntimeError("synthetic Crazyflie simulation diverged")
     every = max(1, int(round(1.0 / (log_rate * sim_dt))))
@@ -360,12 +347,12 @@ def _marine_sim_fn(vehicle: str, dt: float):
     from sixdof.dynamics import auv as _auv
     from sixdof.dynamics import rov as _rov
 
-    def run(x0, U, p, vc):
+    plant = _rov.rov_step if vehicle == "rov" else _auv.auv_step
+
+    def run(x0, U, p):
+        # the vehicle's one model: its effects (current, buoyancy, actuators, ...) act inside the step
         def step(x, u):
-            if vehicle == "rov":
-                xn = _rov.rov_step(x, u, p, dt, vc)
-            else:
-                xn = _auv.auv_step(x, u, p, dt, vc)
+            xn = plant(x, u, p, dt)
             return xn, xn
 
         _, xs = jax.lax.scan(step, x0, U)
@@ -398,79 +385,55 @@ def simulate_marine(
     ROV: eight thruster forces, multisines (0.03-0.5 Hz) of +-25 N on the horizontal and +-20 N on the vertical
     thrusters around a heave/surge bias, plus a slow yaw; AUV: propeller 1000-1500 rpm, rudder and stern
     planes +-15 deg multisines. Noise: position 2 cm, attitude 0.3 deg, body velocity 5 mm/s (DVL), rates
-    0.005 rad/s; ``metadata["truth"]`` holds the true values. The effects act in the plant: current and
-    thrust/dead zone/damping/added mass/buoyancy through the vehicle parameters, sensor bias added to the
-    measured velocity, delay applied by shifting the measured state.
+    0.005 rad/s; ``metadata["truth"]`` holds the true values. The effects (``{parameter name: value}`` of
+    :class:`~sixdof.identify.marine_model.MarineModel`) go into the vehicle params by the one mapping
+    (``MarineModel.vehicle_params``); the plant is ``rov_step`` / ``auv_step`` on them (every physical and
+    actuator effect inside the vehicle model), the DVL bias and the delay act through the dynamics' sensor
+    functions (:func:`~sixdof.dynamics.marine_effects.measured_velocity`, ``seen_measurements``).
     """
     import jax.numpy as jnp
 
-    from sixdof.dynamics import auv as _auv
     from sixdof.dynamics import marine
-    from sixdof.dynamics import rov as _rov
-    from sixdof.dynamics.marine_effects import auv_control_effects, rov_thrust_effects
+    from sixdof.dynamics.marine_effects import delay_history_length, measured_velocity, seen_measurements
     from sixdof.dynamics.rotations import euler_to_quat, quat_multiply, quat_normalize
     from sixdof.identify.marine_model import MarineModel
 
     model = MarineModel(vehicle)
     tv = model.theta_dict(model.theta_from(effects or {}))
+    p = model.vehicle_params(tv)  # the true plant: vehicle params with the true effects (identify.mapping)
     rng = np.random.default_rng(seed)
     n = int(round(duration / dt))
     if vehicle == "rov":
-        base = _rov.bluerov2_heavy()
         U = np.zeros((n, 8))
         for i in range(4):
             U[:, i] = 25.0 * _multisine(rng, n, dt, 0.03, 0.5)
         for i in range(4, 8):
             U[:, i] = 4.0 + 20.0 * _multisine(rng, n, dt, 0.03, 0.5)
-        k = np.array([tv[f"thrust_factor_{i}"] for i in range(1, 9)])
-        dz = tv["dead_zone"]
-        Uin = rov_thrust_effects(U, dz, k)
-        p = dataclasses.replace(base, B=float(base.B) + tv["buoyancy_offset"],
-                                added_mass=np.asarray(base.added_mass) * tv["added_mass_scale"],
-                                damping_linear=np.asarray(base.damping_linear) * tv["damping_linear_scale"],
-                                damping_quadratic=np.asarray(base.damping_quadratic) * tv["damping_quadratic_scale"])
         x0 = marine.make_state((0, 0, 5.0), (0, 0, 0), (0.1, 0, 0, 0, 0, 0))
     else:
-        base = _auv.remus100()
         U = np.zeros((n, 3))
         U[:, 0] = np.deg2rad(15.0) * _multisine(rng, n, dt, 0.02, 0.3)
         U[:, 1] = np.deg2rad(12.0) * _multisine(rng, n, dt, 0.02, 0.3)
         U[:, 2] = 1250.0 + 250.0 * _multisine(rng, n, dt, 0.01, 0.1, 4)
-        dz = tv["dead_zone"]
-        Uin = auv_control_effects(U, dz, np.float64(tv["thrust_factor_1"]))
-        rho_g = float(base.rho) * float(base.gravity)
-        p = dataclasses.replace(base, volume=float(base.volume) + tv["buoyancy_offset"] / rho_g,
-                                M_A=np.asarray(base.M_A) * tv["added_mass_scale"],
-                                D_lin=np.asarray(base.D_lin) * tv["damping_linear_scale"],
-                                D_quad=np.asarray(base.D_quad) * tv["damping_quadratic_scale"],
-                                crossflow_cd=float(base.crossflow_cd) * tv["damping_quadratic_scale"],
-                                hull_cd0=float(base.hull_cd0) * tv["damping_quadratic_scale"])
         x0 = marine.make_state((0, 0, 10.0), (0, 0, 0), (2.0, 0, 0, 0, 0, 0))
-    vc = np.array([tv["current_n"], tv["current_e"], 0.0])
     fn = _marine_sim_fn(vehicle, float(dt))
-    X = np.asarray(fn(jnp.asarray(x0), jnp.asarray(Uin), p, jnp.asarray(vc)))
+    X = np.asarray(fn(jnp.asarray(x0), jnp.asarray(U), p))
     if not np.all(np.isfinite(X)):
         raise RuntimeError(f"synthetic {vehicle} simulation diverged")
-    # sensor delay: the measurement at sample k shows the state of time t_k - d (linear interpolation)
-    d = tv["sensor_delay"]
-    if d > 0:
-        s = d / dt
-        i = int(math.floor(s))
-        f = s - i
-        idx0 = np.clip(np.arange(n) - i, 0, n - 1)
-        idx1 = np.clip(np.arange(n) - i - 1, 0, n - 1)
-        Xd = (1 - f) * X[idx0] + f * X[idx1]
-        Xd[:, 3:7] /= np.linalg.norm(Xd[:, 3:7], axis=1, keepdims=True)
-    else:
-        Xd = X
+    # sensors of the dynamics: the delay (measurement at t_k = state of t_k - d, interpolated on the
+    # newest-first history, as the env sees it) and the DVL bias (measured = true + bias)
+    L = delay_history_length(dt)
+    hist = np.stack([X[np.clip(np.arange(n) - j, 0, n - 1)] for j in range(L)])  # (L, n, 13), newest first
+    Xd = np.asarray(seen_measurements(hist.reshape(L, -1), p, dt)).reshape(n, 13)
+    Xd[:, 3:7] /= np.linalg.norm(Xd[:, 3:7], axis=1, keepdims=True)
     ns = noise_scale
     z = rng.standard_normal((n, 12)) * ns
     Xm = Xd.copy()
     Xm[:, 0:3] += 0.02 * z[:, 0:3]
     dq = np.stack([np.asarray(euler_to_quat(*(np.deg2rad(0.3) * z[k, 3:6]))) for k in range(n)])
     Xm[:, 3:7] = np.stack([np.asarray(quat_normalize(quat_multiply(Xm[k, 3:7], dq[k]))) for k in range(n)])
-    bias = np.array([tv["velocity_bias_u"], tv["velocity_bias_v"], tv["velocity_bias_w"]])
-    Xm[:, 7:10] += 0.005 * z[:, 6:9] + bias
+    Xm[:, 7:13] = np.asarray(measured_velocity(Xd[:, 7:13], p))
+    Xm[:, 7:10] += 0.005 * z[:, 6:9]
     Xm[:, 10:13] += 0.005 * z[:, 9:12]
     from sixdof.identify.marine_logs import marine_data
 

@@ -223,7 +223,8 @@ def test_info_keys_truth_and_reproducible_noise():
     acts = np.random.default_rng(2).uniform(-1, 1, (5, 3)).astype(np.float32)
     traj = [env.step(a)[0] for a in acts]
     *_, info = env.step(acts[0])
-    assert set(INFO_KEYS) <= set(info) and all(isinstance(info[k], float) for k in INFO_KEYS)
+    # numeric keys are floats, flags may be bools (the shell's choice)
+    assert set(INFO_KEYS) <= set(info) and all(isinstance(info[k], (float, bool, np.bool_)) for k in INFO_KEYS)
     assert info["energy"] > 0.0 and info["power"] > 0.0 and info["speed"] > 1.0
     obs1, _ = env.reset(seed=11)  # same seed: same start, same sensor noise, same current
     np.testing.assert_array_equal(obs0, obs1)

@@ -14,7 +14,6 @@ import pytest
 from sixdof.dynamics import rov as rv
 from sixdof.dynamics.integrators import rk4_step
 from sixdof.dynamics.rotations import quat_normalize, quat_to_euler, quat_to_rotmat
-from sixdof.envs import rov as R
 from sixdof.envs.rov import ROVStationKeepEnv, ROVTask
 
 UP = np.array([0, 0, 0, 0, -1.0, -1.0, -1.0, -1.0])  # vertical thrusters reversed: force up (-z)
@@ -41,21 +40,39 @@ def _quiet(**kw):
 # --- model -------------------------------------------------------------------------------------------------
 
 
-def test_lean_derivative_and_rk4_match_the_rov_model():
+def test_rov_step_with_constants_matches_rk4_of_the_full_model():
+    """rov_step (precomputed constants, vector-form derivative, staged RK4) equals RK4 of the assembled
+    Fossen model (marine.marine_derivative with coriolis_from_mass, restoring_forces, current_in_body)."""
+    from sixdof.dynamics import marine
+
     rng = np.random.default_rng(0)
     p = dataclasses.replace(rv.bluerov2_heavy(), r_g=np.array([0.01, -0.02, 0.03]), r_b=np.array([0.0, 0.01, -0.02]),
                             added_mass=np.array([6.0, 7.0, 18.0, 0.2, 0.15, 0.25]))
-    c = R._consts(p, np)
+    M_RB = np.asarray(marine.rigid_body_mass_matrix(p.mass, p.r_g, p.inertia))
+    M_A = np.diag(p.added_mass)
+    B_T = np.asarray(rv.allocation_matrix(p))
+
+    def full(x, f, vc, ac):
+        nu_c, nu_c_dot = marine.current_in_body(x[3:7], x[10:13], vc, ac)
+        nu_r = x[7:13] - nu_c
+        damping = (p.damping_linear + p.damping_quadratic * np.abs(nu_r)) * nu_r
+        g = marine.restoring_forces(x[3:7], p.W, p.B, p.r_g, p.r_b)
+        return marine.marine_derivative(x, B_T @ np.clip(f, p.thrust_min, p.thrust_max), M_RB, M_A, damping, g,
+                                        nu_c, nu_c_dot, np.linalg.inv(M_RB + M_A))
+
+    c = rv.rov_constants(p)
     for _ in range(20):
         x = np.r_[rng.normal(size=3), quat_normalize(rng.normal(size=4)), rng.normal(size=6)]
         f = rng.uniform(-60, 60, size=8)  # beyond the limits: both saturate
         vc, ac = rng.normal(size=3), rng.normal(size=3)
-        tau = c.B_T @ rv.saturate(f, p)
-        ref = rv.rov_derivative(x, f, p, vc, ac)
-        np.testing.assert_allclose(R._derivative(x, tau, c, vc, ac), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
-        ref_step = rk4_step(lambda y: rv.rov_derivative(y, f, p, vc, ac), x, 0.02)
-        got = R._rk4(R._derivative, x, 0.02, (tau, c, vc, ac), np)
-        np.testing.assert_allclose(got, ref_step, rtol=1e-12, atol=1e-12)
+        ref = full(x, f, vc, ac)
+        np.testing.assert_allclose(rv.rov_derivative(x, f, p, vc, ac), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+        ref_step = quat_normalize(rk4_step(lambda y: full(y, f, vc, ac), x, 0.02)[3:7])
+        got = rv.rov_step(x, f, p, 0.02, vc, ac, consts=c)
+        want = rk4_step(lambda y: full(y, f, vc, ac), x, 0.02)
+        np.testing.assert_allclose(got[7:], want[7:], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(got[3:7], ref_step, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(got[:3], want[:3], rtol=1e-12, atol=1e-12)
 
 
 # --- actions -----------------------------------------------------------------------------------------------

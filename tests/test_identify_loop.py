@@ -203,16 +203,17 @@ def test_report_json_schema_and_files(quad, tmp_path):
     com = [x for x in rep2["effects"] if x["name"] == "com_offset"][0]
     assert len(com["offset_m"]) == 3 and abs(com["offset_m"][0] - 0.005) < 3e-4
     params = load(p)
-    assert params.effects == ()
+    assert params.effects == {}
 
 
 def test_calibrated_params_load_into_quad_env(quad, tmp_path):
+    """load() gives a plain QuadParams whose fields and effects are the calibrated values, applied by the dynamics."""
     import gymnasium as gym
 
     import sixdof.envs  # noqa: F401  (registers the ids)
     from sixdof.dynamics import quadcopter as qd
-    from sixdof.identify.calibrated import CalibratedQuadParams, Calibration, load, model_config, quad_effect_terms
-    from sixdof.identify.calibrated import save_calibration
+    from sixdof.dynamics.quad_effects import effect_wrench, rotor_thrusts
+    from sixdof.identify.calibrated import Calibration, load, model_config, save_calibration
 
     th = quad.theta_dict(quad.theta_from({"mass_change": 0.006, "thrust_factor_3": 0.8, "com_offset_y": 0.002,
                                           "motor_tau": 0.05}))
@@ -221,23 +222,30 @@ def test_calibrated_params_load_into_quad_env(quad, tmp_path):
                                                                       "name": "rotor_thrust_loss"}])
     path = save_calibration(cal, tmp_path / "calibrated.json")
     p = load(path)
-    assert isinstance(p, CalibratedQuadParams) and isinstance(p, qd.QuadParams)
+    assert type(p) is qd.QuadParams
+    base = qd.crazyflie()
     assert abs(p.mass - 0.033) < 1e-12 and p.motor_tau == pytest.approx(0.05)
-    assert p.effects == ("mass_change", "rotor_thrust_loss@3")
+    assert p.motor_tau_up == pytest.approx(base.motor_tau_up * 0.05 / base.motor_tau)
+    assert set(p.effects) == {"thrust_factor", "com_offset"}
+    np.testing.assert_allclose(p.effects["thrust_factor"], [1.0, 1.0, 0.8, 1.0])
+    np.testing.assert_allclose(p.effects["com_offset"], [0.0, 0.002, 0.0])
     x = qd.make_state((0, 0, 1.0))
     w = np.full(4, 1700.0)
-    w_eff, f_ext, tau = quad_effect_terms(p, x, w)
-    assert w_eff[2] == pytest.approx(1700.0 * math.sqrt(0.8)) and np.allclose(f_ext, 0)
-    T = p.k_T * np.sum(w_eff**2)
-    assert tau[0] == pytest.approx(-0.002 * T)  # -c x [0, 0, T]: roll torque -y_c T
+    thr = rotor_thrusts(w, x, p)
+    assert thr[2] == pytest.approx(0.8 * thr[0])
+    _, _, tau = effect_wrench(x, thr, np.zeros(3), p)
+    assert tau[0] == pytest.approx(-0.002 * np.sum(thr))  # -c x [0, 0, T]: roll torque -y_c T
     # rotor drag moment: flying forward (+x, FLU) pitches the nose up (negative torque about +y)
-    p2 = dataclasses.replace(p, rotor_drag_moment=4e-4, com_offset=np.zeros(3))
+    p2 = dataclasses.replace(p, effects={"rotor_drag_moment": 4e-4})
     x_fwd = qd.make_state((0, 0, 1.0), velocity=(0.5, 0, 0))
-    _, _, tau_fwd = quad_effect_terms(p2, x_fwd, w)
+    _, _, tau_fwd = effect_wrench(x_fwd, thr, np.array([0.5, 0.0, 0.0]), p2)
     assert tau_fwd[1] == pytest.approx(-4e-4 * 0.5) and abs(tau_fwd[0]) < 1e-15
-    _, _, tau_wind = quad_effect_terms(p2, x_fwd, w, wind=np.array([0.5, 0, 0]))  # moving with the air
-    assert np.allclose(tau_wind, 0.0)
-    env = gym.make("QuadHover-v0", vehicle=p)
+    # moving with the air: no drag moment, the derivative equals the effect-free one
+    wind = np.array([0.5, 0.0, 0.0])
+    np.testing.assert_allclose(qd.quad_derivative(x_fwd, w, p2, wind_world=wind),
+                               qd.quad_derivative(x_fwd, w, dataclasses.replace(p, effects={}), wind_world=wind),
+                               rtol=1e-12, atol=1e-15)
+    env = gym.make("QuadHover-v0", params=p)
     obs, _ = env.reset(seed=0)
     assert obs.shape == env.observation_space.shape
     env.close()

@@ -1,9 +1,10 @@
-"""Identified marine effects in the AUV/ROV envs: each effect acts as the identification model defines it.
+"""Identifiable marine effects in the AUV/ROV envs: each effect of ``params.effects`` acts as the one model
+defines it (:mod:`sixdof.dynamics.marine_effects`).
 
-The envs honour the extension fields of CalibratedAUVParams / CalibratedROVParams (constant current, actuator
-dead band, thrust factors, DVL bias, sensor delay); these tests compare a calibrated env with a nominal env
-driven so that the effect is exactly compensated, check the physics (drift with the current), and close the
-loop: data simulated by the calibrated ROV env are identified back to the effect that was put in.
+The envs take a vehicle params with effects (constant current, actuator dead band, thrust factors, DVL bias,
+sensor delay, ...); these tests compare an env with effects with a nominal env driven so that the effect is
+exactly compensated, check the physics (drift with the current), and close the loop: data simulated by the
+ROV env with a weak thruster are identified back to the effect that was put in.
 """
 
 from __future__ import annotations
@@ -19,34 +20,26 @@ import sixdof.envs  # noqa: F401  (registers the ids)
 from sixdof.dynamics import auv as av
 from sixdof.dynamics import marine_effects as me
 from sixdof.dynamics import rov as rv
-from sixdof.identify.calibrated import (
-    CalibratedAUVParams,
-    CalibratedROVParams,
-    Calibration,
-    load,
-    model_config,
-    save_calibration,
-)
+from sixdof.identify.calibrated import Calibration, load, model_config, save_calibration
 from sixdof.identify.marine_model import MarineModel
 from sixdof.identify.marine_logs import marine_data
 from sixdof.identify.loop import run_loop
 
 QUIET = dict(sensor_noise=False, sensor_timing=False, current=False)
+BACKEND = "numpy"  # the effects act identically in JAX (tests/test_marine_one_model.py); numpy compiles nothing
 
 
-def rov_cal(**kw) -> CalibratedROVParams:
-    base = rv.bluerov2_heavy()
-    return CalibratedROVParams(**{f.name: getattr(base, f.name) for f in dataclasses.fields(base)}, **kw)
+def rov_cal(**effects) -> rv.ROVParams:
+    return dataclasses.replace(rv.bluerov2_heavy(), effects=effects)
 
 
-def auv_cal(**kw) -> CalibratedAUVParams:
-    base = av.remus100()
-    return CalibratedAUVParams(**{f.name: getattr(base, f.name) for f in dataclasses.fields(base)}, **kw)
+def auv_cal(**effects) -> av.AUVParams:
+    return dataclasses.replace(av.remus100(), effects=effects)
 
 
 def rollout(env_id: str, actions: np.ndarray, seed: int = 0, **kw):
     """(observations (T+1, n), true states (T+1, 13)) of ``env_id`` under ``actions``."""
-    env = gym.make(env_id, **kw)
+    env = gym.make(env_id, **{"backend": BACKEND, **kw})
     obs, _ = env.reset(seed=seed)
     O, X = [obs], [np.asarray(env.unwrapped.state.task.x)]
     for a in actions:
@@ -74,20 +67,25 @@ def test_dead_band_and_delay_helpers_numpy_and_jax():
     h = me.push_history(hist, np.array([9.0, 9.0]))
     assert h.shape == hist.shape and np.array_equal(h[0], [9, 9]) and np.array_equal(h[1:], hist[:-1])
     # AUV: sqrt(k) on the shaft speed, dead band on the fins only
-    out = me.auv_control_effects(np.array([0.1, -0.02, 1000.0]), 0.05, np.array([0.64]))
+    out = me.apply_actuator_effects(np.array([0.1, -0.02, 1000.0]), auv_cal(dead_band=0.05, propeller_factor=0.64))
     assert np.allclose(out, [0.05, 0.0, 800.0])
+    # the delay history exists only for a vehicle with a sensor delay
+    m = np.arange(3.0)
+    assert me.init_history(m, rv.bluerov2_heavy(), 0.1).shape == (1, 3)
+    assert me.init_history(m, rov_cal(sensor_delay=0.1), 0.1).shape == (me.delay_history_length(0.1), 3)
 
 
-def test_calibrated_marine_params_validate_and_name_the_bad_value():
+def test_marine_effect_params_validate_and_name_the_bad_value():
     with pytest.raises(ValueError, match="sensor_delay"):
         rov_cal(sensor_delay=0.9)
     with pytest.raises(ValueError, match="thrust_factor"):
         rov_cal(thrust_factor=np.ones(4))
-    with pytest.raises(ValueError, match="dead_zone"):
-        auv_cal(dead_zone=-0.1)
+    with pytest.raises(ValueError, match="dead_band"):
+        auv_cal(dead_band=-0.1)
     with pytest.raises(ValueError, match="current_ned"):
         auv_cal(current_ned=np.array([np.nan, 0.0, 0.0]))
-    assert me.has_marine_effects(rov_cal()) and not me.has_marine_effects(rv.bluerov2_heavy())
+    with pytest.raises(ValueError, match="unknown auv effect"):
+        auv_cal(thrust_factor=np.ones(8))
 
 
 def test_marine_calibration_file_loads_into_rov_env(tmp_path):
@@ -97,11 +95,14 @@ def test_marine_calibration_file_loads_into_rov_env(tmp_path):
     cal = Calibration("rov", model_config(m), th, [{"key": "thruster_loss@3", "name": "thruster_loss"},
                                                    {"key": "ocean_current", "name": "ocean_current"}])
     path = save_calibration(cal, tmp_path / "calibrated.json")
-    assert json.loads(path.read_text())["params"]["sensor_delay"] == pytest.approx(0.2)
+    summary = json.loads(path.read_text())["params"]
+    assert summary.get("effects", summary).get("sensor_delay") == pytest.approx(0.2)
     p = load(path)
-    assert isinstance(p, CalibratedROVParams) and isinstance(p, rv.ROVParams)
-    assert p.thrust_factor[2] == pytest.approx(0.7) and p.B == pytest.approx(float(rv.bluerov2_heavy().B) + 1.5)
-    env = gym.make("ROVStationKeep-v0", params=p)
+    assert isinstance(p, rv.ROVParams)
+    assert float(rv.thruster_forces(np.full(8, 10.0), p)[2]) == pytest.approx(7.0)  # thruster 3 at 0.7
+    assert float(rv.rov_constants(p).B) == pytest.approx(float(rv.bluerov2_heavy().B) + 1.5)
+    assert float(me.sensor_delay(p)) == pytest.approx(0.2)
+    env = gym.make("ROVStationKeep-v0", params=p, backend=BACKEND)
     assert env.unwrapped.params.vehicle is p
     obs, _ = env.reset(seed=1)
     for _ in range(5):
@@ -135,7 +136,7 @@ def test_rov_thrust_factors_equal_scaled_commands_on_the_nominal_vehicle():
 
 def test_rov_dead_band_swallows_small_thrust():
     A = np.full((30, 8), 0.02)  # 0.02 T_max (~1 N forward, ~0.8 N reverse) < 2 N dead band on every thruster
-    _, X_cal = rollout("ROVStationKeep-v0", A, params=rov_cal(dead_zone=2.0), **QUIET)
+    _, X_cal = rollout("ROVStationKeep-v0", A, params=rov_cal(dead_band=2.0), **QUIET)
     _, X_zero = rollout("ROVStationKeep-v0", 0 * A, **QUIET)
     _, X_nom = rollout("ROVStationKeep-v0", A, **QUIET)
     assert np.max(np.abs(X_cal - X_zero)) < 1e-12
@@ -213,7 +214,7 @@ def test_auv_propeller_thrust_factor_equals_reduced_shaft_speed():
     p = _auv_params()
     rpm = float(p.cruise_rpm)
     A = np.zeros((80, 1))
-    cal = dataclasses.replace(p, vehicle=auv_cal(thrust_factor=np.array([0.64])), cruise_rpm=rpm)
+    cal = dataclasses.replace(p, vehicle=auv_cal(propeller_factor=0.64), cruise_rpm=rpm)
     _, X_cal = rollout("AUVDepth-v0", A, params=cal)
     _, X_nom = rollout("AUVDepth-v0", A, params=dataclasses.replace(p, cruise_rpm=0.8 * rpm))
     assert np.max(np.abs(X_cal - X_nom)) < 1e-8
@@ -222,7 +223,7 @@ def test_auv_propeller_thrust_factor_equals_reduced_shaft_speed():
 
 def test_auv_fin_dead_band_and_current():
     A = np.full((40, 1), 0.1)  # stern planes 0.1 x 20 deg = 0.035 rad < 0.05 rad dead band
-    _, X_cal = rollout("AUVDepth-v0", A, params=auv_cal(dead_zone=0.05), **QUIET)
+    _, X_cal = rollout("AUVDepth-v0", A, params=auv_cal(dead_band=0.05), **QUIET)
     _, X_zero = rollout("AUVDepth-v0", 0 * A, **QUIET)
     _, X_nom = rollout("AUVDepth-v0", A, **QUIET)
     assert np.max(np.abs(X_cal - X_zero)) < 1e-12
@@ -256,7 +257,7 @@ def test_marine_csv_logs_run_through_the_cli(tmp_path, capsys):
     rep = json.loads((tmp_path / "out" / "report.json").read_text())
     assert rep["body_frame"] == "FRD" and rep["effects"][0]["key"] == "thruster_loss@5"
     assert rep["effects"][0]["thrust_factor"] == pytest.approx(0.6, abs=0.02)
-    assert isinstance(load(tmp_path / "out" / "calibrated.json"), CalibratedROVParams)
+    assert isinstance(load(tmp_path / "out" / "calibrated.json"), rv.ROVParams)
     # a log without thrust3 is reported, naming the column
     import pandas as pd
 

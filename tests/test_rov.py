@@ -92,7 +92,8 @@ def terminal_speed(force, d_lin, d_quad):
 def test_coriolis_skew_symmetric_and_workless():
     rng = np.random.default_rng(0)
     p = rov.ROVParams(r_g=(0.01, -0.005, 0.02))  # CG offset so that M_RB has off-diagonal blocks
-    M_RB, M_A = rov._mass_matrices(p)
+    c = rov.rov_constants(p)
+    M_RB, M_A = c.M_RB, c.M_A
     assert np.abs(M_RB[:3, 3:]).max() > 0
     for _ in range(20):
         nu = rng.normal(size=6)
