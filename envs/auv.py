@@ -362,15 +362,16 @@ class AUVTask:
                             beta_mu=mu, beta_sigma=current_direction_std * math.sqrt(2 * mu))
         s = float(sensor_noise_scale)
         imu = adis16448_params()
-        imu = dataclasses.replace(imu, **{k: np.asarray(getattr(imu, k)) * s for k in (
+        scaled: dict[str, Any] = {k: np.asarray(getattr(imu, k)) * s for k in (
             "gyro_noise_density", "gyro_random_walk", "gyro_bias_std", "accel_noise_density", "accel_random_walk",
-            "accel_bias_std")})
+            "accel_bias_std")}
+        imu = dataclasses.replace(imu, **scaled)
         depth = DepthParams(noise_std=DepthParams().noise_std * s)
         dvl0 = rdi1200_dvl_params()
         dvl = dataclasses.replace(dvl0, scale_std=dvl0.scale_std * s, noise_std=dvl0.noise_std * s)
         mag = mag_params_marine(noise_std=float(mag_params_marine().noise_std) * s)
         nav = nav_fix_params(white_std=0.5 * s, drift_std=1.0 * s)
-        sensors = [imu, depth, dvl, mag, nav]
+        sensors: list[Any] = [imu, depth, dvl, mag, nav]
         if not sensor_timing:  # ideal timing: a fresh sample every step, no latency, no dropout
             sensors = [dataclasses.replace(p, channel=ChannelParams()) for p in sensors]
         elif sensor_latency_steps:

@@ -315,16 +315,18 @@ class ROVTask:
                              rate_limit=np.full(N_THR, float(thrust_rate_limit)), lag=bool(thruster_lag))
         s = float(sensor_noise_scale)
         imu = adis16448_params()
-        imu = dataclasses.replace(imu, **{k: np.asarray(getattr(imu, k)) * s for k in (
+        scaled: dict[str, Any] = {k: np.asarray(getattr(imu, k)) * s for k in (
             "gyro_noise_density", "gyro_random_walk", "gyro_bias_std", "accel_noise_density", "accel_random_walk",
-            "accel_bias_std")})
+            "accel_bias_std")}
+        imu = dataclasses.replace(imu, **scaled)
         usbl = usbl_params(usbl_slant_range, dt, usbl_rate_hz, usbl_latency, s)
         depth = DepthParams(rho=water_density, noise_std=DepthParams().noise_std * s)
         dvl = DVLParams(scale_std=DVLParams().scale_std * s, noise_std=DVLParams().noise_std * s)
         mag = mag_params_marine(noise_std=float(mag_params_marine().noise_std) * s)
         if not sensor_timing:  # ideal timing: a fresh sample every step, no latency, no dropout
             ideal = ChannelParams()
-            imu, usbl, depth, dvl, mag = (dataclasses.replace(p, channel=ideal) for p in (imu, usbl, depth, dvl, mag))
+            imu, usbl, depth, dvl, mag = (dataclasses.replace(p, channel=ideal)  # type: ignore[assignment]
+                                          for p in (imu, usbl, depth, dvl, mag))  # each keeps its own type
         base = ROVTaskParams(vehicle=vehicle, thruster=thr, current=cur, imu=imu, usbl=usbl, depth=depth, dvl=dvl,
                              mag=mag, current_speed_min=float(current_speed_min),
                              current_speed_max=float(current_speed),

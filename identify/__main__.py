@@ -246,7 +246,7 @@ def main(argv: list[str] | None = None) -> int:
                                  "dominant_frequency_hz": rep_k["unexplained"]["dominant_frequency_hz"]})
 
     # ---- diagnosis
-    summaries = []
+    summaries: list[dict[str, Any]] = []
     reports = []
     for k, path in enumerate(diagnose_logs, 1):
         prog(f"diagnose {k}/{len(diagnose_logs)}: {path}")
@@ -262,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.vehicle == "px4" and m is not None:
             import numpy as np
 
-            mm = cal.model()
+            mm: Any = cal.model()
             if mm.rotor_xy.shape != m.rotor_xy.shape or not np.allclose(mm.rotor_xy, m.rotor_xy, rtol=1e-3, atol=1e-6):
                 reason = (f"{path}: rotor geometry (CA_ROTORi_PX/PY) differs from the calibration's: another "
                           "airframe; calibrate it on its own known-good flights")

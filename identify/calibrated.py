@@ -263,13 +263,10 @@ def _params_summary(params: Any) -> dict[str, Any]:
 def to_params(cal: Calibration) -> Any:
     """The vehicle's dynamics parameter object with the calibration applied (see the module docstring)."""
     th = cal.theta
-    if cal.vehicle in ("crazyflie", "px4", "quad"):
-        model = make_model(cal.vehicle, cal.model_config)
-        return model.vehicle_params(model.theta_from({k: v for k, v in th.items() if k in set(model.names)}))
-    if cal.vehicle in ("auv", "rov"):
-        model = make_model(cal.vehicle, cal.model_config)
-        return model.vehicle_params(model.theta_from({k: v for k, v in th.items() if k in set(model.names)}))
-    raise ValueError(f"unknown vehicle {cal.vehicle!r} in calibration")
+    if cal.vehicle not in ("crazyflie", "px4", "quad", "auv", "rov"):
+        raise ValueError(f"unknown vehicle {cal.vehicle!r} in calibration")
+    model: Any = make_model(cal.vehicle, cal.model_config)  # every model maps theta with params_from_theta
+    return model.vehicle_params(model.theta_from({k: v for k, v in th.items() if k in set(model.names)}))
 
 
 def load(path: str | Path) -> Any:

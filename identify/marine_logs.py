@@ -33,9 +33,9 @@ def marine_data(X: np.ndarray, U: np.ndarray, dt: float, vehicle: str, *, fc: fl
     model = MarineModel
     units = dict(model.units)
     return ModelData(nu_dot, {"x": X, "u": U, "t_rel": t}, [(0, n)], 1.0 / dt, fc, model.channels, units, t, regs,
-                     [{"file": source, "t0": 0.0, "t1": float(t[-1]), "duration_s": float(n * dt)}], None,
-                     {"model": vehicle, "source": source, "warnings": []},
-                     guard_mask(n, [(0, n)], int(round(guard / dt))))
+                     [{"file": source, "t0": 0.0, "t1": float(t[-1]), "duration_s": float(n * dt)}],
+                     meta={"model": vehicle, "source": source, "warnings": []},
+                     use=guard_mask(n, [(0, n)], int(round(guard / dt))))
 
 
 #: columns of a marine log in the project schema (:mod:`sixdof.identify.csvlog`): 13-state, NED / FRD

@@ -109,13 +109,14 @@ def _minjerk(a: float, b: float, s: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     return p, v, acc
 
 
-def crazyflie_reference(profile: str = "rich", dt: float = 0.005) -> dict[str, np.ndarray]:
+def crazyflie_reference(profile: str = "rich", dt: float = 0.005) -> dict[str, Any]:
     """Reference position/velocity/acceleration [m, m/s, m/s^2, ENU] at step ``dt`` [s].
 
     ``"crazypad"``: hover at 0.5 m, 2 m along x at ~0.3 m/s, back (the CrazyPAD routine without landings).
     ``"rich"`` (default): also a low hover at 5 cm (ground effect), climbs and descents at ~0.5 m/s
     (drag, mass vs. force) and altitude steps.
     """
+    legs: list[tuple[tuple[float, float, float], float]]
     if profile == "crazypad":
         legs = [((0, 0, 0.06), 0.5), ((0, 0, 0.5), 2.5), ((0, 0, 0.5), 2.0), ((2, 0, 0.5), 7.0), ((2, 0, 0.5), 2.0),
                 ((0, 0, 0.5), 7.0), ((0, 0, 0.5), 2.0), ((0, 0, 0.06), 2.5), ((0, 0, 0.06), 1.0)]
@@ -128,8 +129,8 @@ def crazyflie_reference(profile: str = "rich", dt: float = 0.005) -> dict[str, n
     start = np.array(legs[0][0], dtype=float)
     P, V, A = [], [], []
     cur = start
-    for target, dur in legs:
-        target = np.array(target, dtype=float)
+    for leg_target, dur in legs:
+        target = np.array(leg_target, dtype=float)
         n = int(round(dur / dt))
         s = (np.arange(n) + 1) / n
         comp = [_minjerk(cur[j], target[j], s) for j in range(3)]
@@ -462,7 +463,7 @@ def confusion_study(vehicle: str = "quad", seeds: tuple[int, ...] = (0, 1, 2), *
 
     model = QuadModel() if vehicle == "quad" else MarineModel(vehicle)
     cases = QUAD_CASES if vehicle == "quad" else MARINE_CASES[vehicle]
-    todo = [(None, -1, {})] + [(k, i, v[i]) for k, v in cases.items() for i in magnitudes if i < len(v)]
+    todo: list[tuple[str | None, int, dict[str, float]]] = [(None, -1, {})] + [(k, i, v[i]) for k, v in cases.items() for i in magnitudes if i < len(v)]
     rows = []
     for key, mag, eff in todo:
         for seed in seeds:
@@ -488,7 +489,7 @@ def confusion_study(vehicle: str = "quad", seeds: tuple[int, ...] = (0, 1, 2), *
                 progress(f"{vehicle} {row['true']:28s} mag {mag} seed {seed}: {res.effect_keys} "
                          f"rel.err {max(rel.values()) if rel else 0:.3g} ({dt:.1f} s)")
     labels = ["none"] + list(cases)
-    table = {t: {} for t in labels}
+    table: dict[str, dict[str, Any]] = {t: {} for t in labels}
     for r in rows:
         table[r["true"]][r["first"]] = table[r["true"]].get(r["first"], 0) + 1
     from sixdof.identify.model_data import EQUIVALENT
