@@ -3,6 +3,14 @@ Gymnasium's default wrappers: TimeLimit, OrderEnforcing, PassiveEnvChecker) and 
 from ``gymnasium.make_vec`` at N = 1, 64, 1024, 4096, all effects on (sensor noise, actuator lag, disturbances).
 
 Run: ``python -m sixdof.benchmarks.envs [--quick] [--ids QuadHover-v0,...] [--sizes 1,64]``.
+
+``--compare crazyflow`` instead compares QuadHover-v0 with crazyflow 0.4.0's DroneReachPos-v0 (installed by the
+benchmark into ``benchmarks/.crazyflow-venv``, its own venv: crazyflow needs another JAX; run as a subprocess,
+see ``benchmarks/crazyflow_worker.py``) at N = 1, 1024, 4096 (``--sizes``): interleaved rounds, medians of env
+steps/s, simulated seconds per wall second (steps/s x env dt) and the sixdof/crazyflow ratio; then the compile
+time cold (empty persistent cache) and warm (cache filled) of make + reset + first step, in fresh processes,
+and the jaxpr equation and HLO instruction counts of each jitted step (sixdof: the single env's step; crazyflow:
+its simulation step of one env step).
 Random actions are pre-drawn; the single env resets when an episode ends. Vector steps count N per call.
 The physics substeps per env step are printed next to each id. JAX runs in its default precision (float32
 unless JAX_ENABLE_X64=1 is set).
@@ -11,8 +19,13 @@ unless JAX_ENABLE_X64=1 is set).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
 
 import gymnasium as gym
 import jax
@@ -58,12 +71,164 @@ def vector_rate(env_id: str, n: int, repeats: int, min_time: float) -> float:
     return rate
 
 
+# --------------------------------------------------------------------------------------------------
+# --compare crazyflow
+# --------------------------------------------------------------------------------------------------
+
+CRAZYFLOW = "crazyflow==0.4.0"
+CF_VENV = Path(__file__).resolve().parent / ".crazyflow-venv"
+CF_WORKER = Path(__file__).resolve().parent / "crazyflow_worker.py"
+
+
+def crazyflow_python() -> Path | None:
+    """The venv's python with crazyflow installed (created and installed on first use); None if that fails."""
+    py = CF_VENV / "bin" / "python"
+    ok = py.exists() and subprocess.run([str(py), "-c", "import crazyflow"], capture_output=True).returncode == 0
+    if ok:
+        return py
+    print(f"# installing {CRAZYFLOW} into {CF_VENV} (once; needs PyPI)", flush=True)
+    try:
+        if not py.exists():
+            subprocess.run([sys.executable, "-m", "venv", str(CF_VENV)], check=True)
+        with open(CF_VENV / "install.log", "w") as log:
+            subprocess.run([str(py), "-m", "pip", "install", CRAZYFLOW], check=True, timeout=1800, stdout=log,
+                           stderr=subprocess.STDOUT)
+    except (subprocess.CalledProcessError, subprocess.TimeoutExpired, OSError) as e:
+        print(f"# could not install {CRAZYFLOW} ({e}; log: {CF_VENV / 'install.log'}); skipping the comparison",
+              flush=True)
+        return None
+    return py
+
+
+class _Worker:
+    def __init__(self, py: Path):
+        env = {**os.environ, "JAX_PLATFORMS": os.environ.get("JAX_PLATFORMS", "cpu")}
+        self.p = subprocess.Popen([str(py), str(CF_WORKER)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                  stderr=subprocess.DEVNULL, text=True, env=env)
+
+    def ask(self, line: str) -> dict:
+        self.p.stdin.write(line + "\n")
+        self.p.stdin.flush()
+        while True:  # crazyflow's imports print notes of their own on stdout
+            line = self.p.stdout.readline()
+            if not line:
+                raise RuntimeError("the crazyflow worker exited")
+            if line.startswith("{"):
+                break
+        out = json.loads(line)
+        if "error" in out:
+            raise RuntimeError(out["error"])
+        return out
+
+    def close(self) -> None:
+        try:
+            self.p.stdin.write("quit\n")
+            self.p.stdin.close()
+            self.p.wait(timeout=60)
+        except (BrokenPipeError, OSError, subprocess.TimeoutExpired):
+            self.p.kill()
+
+
+def _sixdof_compile_once(cache_dir: str, vector: bool) -> float:
+    make = "gym.make_vec('QuadHover-v0', num_envs=1)" if vector else "gym.make('QuadHover-v0')"
+    code = ("import time, gymnasium as gym, numpy as np, sixdof; "
+            f"t1 = time.perf_counter(); e = {make}; e.reset(seed=0); e.step(np.zeros(e.action_space.shape, np.float32)); "
+            "print(time.perf_counter() - t1)")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env={**env, "SIXDOF_JAX_CACHE": cache_dir})
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def _crazyflow_compile_once(py: Path, cache_dir: str) -> float:
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": cache_dir, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.5",
+           "JAX_PLATFORMS": os.environ.get("JAX_PLATFORMS", "cpu")}
+    out = subprocess.run([str(py), str(CF_WORKER), "--compile-only"], capture_output=True, text=True, check=True, env=env)
+    r = json.loads([ln for ln in out.stdout.splitlines() if ln.startswith("{")][-1])
+    return r["make_s"] + r["first_step_s"]
+
+
+def _sixdof_counts() -> dict:
+    from sixdof.benchmarks.crazyflow_worker import count_eqns, count_hlo
+
+    env = gym.make("QuadHover-v0").unwrapped
+    env.reset(seed=0)
+    a = np.zeros(env.action_space.shape, np.float64)
+    args = (env._key, env._flat, jax.numpy.asarray(a))
+    return {"jaxpr_eqns": count_eqns(jax.make_jaxpr(env._step_fn)(*args)),
+            "hlo_instructions": count_hlo(env._step_fn.lower(*args).as_text(dialect="hlo"))}
+
+
+def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
+    py = crazyflow_python()
+    if py is None:
+        return
+    worker = _Worker(py)
+    dt_sixdof = float(gym.make("QuadHover-v0").unwrapped.params.dt)
+    rows = []
+    try:
+        for n in sizes:
+            cf_setup = worker.ask(f"setup {n}")
+            venv = gym.make_vec("QuadHover-v0", num_envs=n)
+            venv.reset(seed=0)
+            acts = np.random.default_rng(0).uniform(-1, 1, size=(8, n) + venv.single_action_space.shape).astype(np.float32)
+            venv.step(acts[0])
+            i = {"k": 0}
+
+            def run():
+                venv.step(acts[i["k"] % 8])
+                i["k"] += 1
+                return n
+
+            ours, theirs = [], []
+            for r in range(repeats):  # interleaved rounds, alternating who goes first
+                order = (0, 1) if r % 2 == 0 else (1, 0)
+                for who in order:
+                    if who == 0:
+                        ours.append(median_rate(run, 1, min_time))
+                    else:
+                        theirs.append(worker.ask(f"rate {n} {min_time}")["rate"])
+            venv.close()
+            a, b = float(np.median(ours)), float(np.median(theirs))
+            sim = lambda x: f"{x:,.0f}" if x >= 100 else f"{x:.2f}"
+            rows.append([f"N={n}", fmt_rate(a), fmt_rate(b), sim(a * dt_sixdof), sim(b * cf_setup["dt"]),
+                         f"{a / b:.2f}", f"{a * dt_sixdof / (b * cf_setup['dt']):.2f}"])
+            print(f"  done N={n}", flush=True)
+        cf_counts = worker.ask("count")
+    finally:
+        worker.close()
+    print(f"# QuadHover-v0 (sixdof, dt {dt_sixdof} s) vs DroneReachPos-v0 ({CRAZYFLOW}, jax {cf_setup['jax']}, "
+          f"dt {cf_setup['dt']} s); medians of {repeats} interleaved rounds; crazyflow steps block_until_ready")
+    print_table(["N", "sixdof steps/s", "crazyflow steps/s", "sixdof sim s/s", "crazyflow sim s/s",
+                 "ratio steps/s", "ratio sim s/s"], rows)
+    crows = []
+    with tempfile.TemporaryDirectory() as d1, tempfile.TemporaryDirectory() as d2, tempfile.TemporaryDirectory() as d3:
+        single = [_sixdof_compile_once(d1, vector=False) for _ in range(2)]
+        vec = [_sixdof_compile_once(d3, vector=True) for _ in range(2)]
+        cf = [_crazyflow_compile_once(py, d2) for _ in range(2)]
+    ours = _sixdof_counts()
+    crows.append(["QuadHover-v0 (gym.make)", f"{single[0]:.1f}", f"{single[1]:.1f}", str(ours["jaxpr_eqns"]),
+                  str(ours["hlo_instructions"])])
+    crows.append(["QuadHover-v0 (make_vec N=1)", f"{vec[0]:.1f}", f"{vec[1]:.1f}", "", ""])
+    crows.append(["DroneReachPos-v0 (make_vec N=1)", f"{cf[0]:.1f}", f"{cf[1]:.1f}", str(cf_counts["jaxpr_eqns"]),
+                  str(cf_counts["hlo_instructions"])])
+    print("# make + reset + first step in a fresh process [s]: cold = empty persistent compile cache, warm = filled; "
+          "jaxpr/HLO of the jitted step (HLO before XLA optimisation)")
+    print_table(["id", "compile cold s", "compile warm s", "jaxpr eqns", "HLO instructions"], crows)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--ids", default=",".join(ENV_IDS))
-    ap.add_argument("--sizes", default="1,64,1024,4096")
+    ap.add_argument("--sizes", default=None)
+    ap.add_argument("--compare", choices=["crazyflow"], default=None)
     args = ap.parse_args(argv)
+    if args.compare == "crazyflow":
+        sizes = [int(s) for s in (args.sizes or "1,1024,4096").split(",")]
+        compare_crazyflow(sizes, repeats=3 if args.quick else 5, min_time=0.2 if args.quick else 0.5)
+        return
+    args.sizes = args.sizes or "1,64,1024,4096"
     repeats = 1 if args.quick else 5
     min_time = 0.1 if args.quick else 0.5
     sizes = [int(s) for s in args.sizes.split(",")]

@@ -39,6 +39,7 @@ __all__ = [
     "to_dict",
     "from_dict",
     "replace",
+    "replace_unchecked",
 ]
 
 _STATIC = "sixdof_static"
@@ -139,6 +140,19 @@ def _all_concrete(obj: Any) -> bool:
         if v is None or type(v) is object:
             return False
     return True
+
+
+def replace_unchecked(obj: T, **changes: Any) -> T:
+    """A copy of ``obj`` with ``changes`` and *without* running ``validate``: for inner loops (a fit's
+    predictions) that build many parameter sets from already-validated values; the result of such a loop is
+    validated once (e.g. :func:`sixdof.identify.load` constructs it with :func:`replace`)."""
+    new = object.__new__(type(obj))
+    for f in dataclasses.fields(obj):  # type: ignore[arg-type]  # obj is a params dataclass
+        object.__setattr__(new, f.name, changes.pop(f.name) if f.name in changes else getattr(obj, f.name))
+    if changes:
+        raise ValueError(f"unknown parameter(s) for {type(obj).__name__}: {sorted(changes)}")
+    object.__setattr__(new, _XP_FLAG, _holds_jax(tuple(getattr(new, f.name) for f in dataclasses.fields(new))))  # type: ignore[arg-type]
+    return new
 
 
 def replace(obj: T, **changes: Any) -> T:

@@ -10,6 +10,21 @@ Divergence: after every step the task's :meth:`~sixdof.envs.core.Task.diverged` 
 finiteness check of the state, observation and reward). A diverged step keeps the last valid state and
 observation, gives the task's ``divergence_reward``, and ends the episode with ``truncated=True`` and
 ``info["diverged"] = True``; no NaN or inf ever reaches an observation or reward.
+
+Speed: the vector env's autoreset resets only the sub-envs that ended (a fixed-size gather -> vmapped reset
+-> scatter, :meth:`SixDofVectorEnv.reset_capacity` of them per step; a full batch reset only when more ended
+at once). :meth:`SixDofVectorEnv.rollout` / :func:`make_rollout` run K steps with a JAX policy in one jitted
+``lax.scan`` on the device (equal to K calls of ``step``).
+
+Compile cache: the first JAX shell of a process turns on JAX's persistent compilation cache
+(:func:`enable_compile_cache`), so a task's jitted reset/step compiles once per machine, not once per process:
+directory ``$SIXDOF_JAX_CACHE`` (default ``~/.cache/sixdof/jax``; ``SIXDOF_JAX_CACHE=off`` disables), compiles
+over 0.5 s are stored. A ``jax_compilation_cache_dir`` the user set (config or ``$JAX_COMPILATION_CACHE_DIR``)
+is left alone.
+
+Info: flags (``crashed``, ``out_of_bounds``, ``flipped``, ``success``, ``in_tolerance``, ``diverged`` ...; the
+task's ``bool_info_keys`` or :data:`BOOL_INFO_KEYS`) are numpy booleans, the other metrics floats. Reset
+options: ``{"params": ...}`` only; any other key raises a ValueError naming it.
 """
 
 from __future__ import annotations
@@ -22,12 +37,67 @@ import numpy as np
 from gymnasium import spaces
 
 from sixdof.dynamics.backend import HAS_JAX, namespace
+from sixdof.dynamics.effects import get_path, set_path
 
 if HAS_JAX:
     import jax
     import jax.numpy as jnp
 
-__all__ = ["ShellState", "SixDofEnv", "SixDofVectorEnv", "randomize_params", "check_action", "get_param", "set_param"]
+__all__ = ["ShellState", "SixDofEnv", "SixDofVectorEnv", "randomize_params", "check_action", "get_param", "set_param",
+           "enable_compile_cache", "compile_cache_dir", "make_rollout", "Rollout", "VectorCarry", "BOOL_INFO_KEYS"]
+
+
+# --------------------------------------------------------------------------------------------------
+# JAX persistent compilation cache (on by default for users)
+# --------------------------------------------------------------------------------------------------
+
+_COMPILE_CACHE_DONE = False
+COMPILE_CACHE_MIN_SECONDS = 0.5  # compiles shorter than this are not written to disk
+
+
+def compile_cache_dir() -> str | None:
+    """The directory sixdof would use for JAX's persistent compilation cache (None when disabled).
+
+    ``$SIXDOF_JAX_CACHE`` (``off``/``0``/``false``/``none``/empty disables), else ``~/.cache/sixdof/jax``
+    (``$XDG_CACHE_HOME/sixdof/jax`` when that is set)."""
+    import os
+
+    value = os.environ.get("SIXDOF_JAX_CACHE")
+    if value is not None:
+        if value.strip().lower() in ("", "off", "0", "false", "no", "none"):
+            return None
+        return os.path.abspath(os.path.expanduser(value))
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "sixdof", "jax")
+
+
+def enable_compile_cache() -> str | None:
+    """Turn on JAX's persistent compilation cache for sixdof's jitted shells (once per process).
+
+    Leaves JAX alone when the user already set ``jax_compilation_cache_dir`` (or ``$JAX_COMPILATION_CACHE_DIR``)
+    or when :func:`compile_cache_dir` is disabled. Returns the cache directory in effect (None: none)."""
+    global _COMPILE_CACHE_DONE
+    if not HAS_JAX:
+        return None
+    current = jax.config.jax_compilation_cache_dir
+    if _COMPILE_CACHE_DONE or current:
+        _COMPILE_CACHE_DONE = True
+        return current or None
+    _COMPILE_CACHE_DONE = True
+    path = compile_cache_dir()
+    if path is None:
+        return None
+    import os
+
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as e:  # read-only home etc.: run without the cache
+        gym.logger.warn(f"sixdof: JAX compilation cache disabled, cannot create {path}: {e}")
+        return None
+    jax.config.update("jax_compilation_cache_dir", path)
+    if jax.config.jax_persistent_cache_min_compile_time_secs == 1.0:  # JAX's default: not set by the user
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", COMPILE_CACHE_MIN_SECONDS)
+    return path
 
 
 class ShellState(NamedTuple):
@@ -45,20 +115,21 @@ class ShellState(NamedTuple):
 
 
 def get_param(obj: Any, path: str) -> Any:
-    """The parameter at a dotted ``path`` (e.g. "vehicle.mass") of a nested params dataclass."""
-    for part in path.split("."):
-        if not hasattr(obj, part):
-            raise ValueError(f"{type(obj).__name__} has no parameter {part!r} (in {path!r})")
-        obj = getattr(obj, part)
-    return obj
+    """The parameter at a dotted ``path`` of a nested params dataclass (e.g. "vehicle.mass"); the path reaches
+    into mappings such as a vehicle's ``effects`` ("vehicle.effects.thrust_factor", "...thrust_factor[2]").
+
+    Raises a ValueError naming the path when a part of it does not exist."""
+    return get_path(obj, path)
 
 
 def set_param(obj: Any, path: str, value: Any) -> Any:
-    """A copy of ``obj`` with the parameter at the dotted ``path`` replaced (re-validated)."""
-    head, _, rest = path.partition(".")
-    if rest:
-        return dataclasses.replace(obj, **{head: set_param(getattr(obj, head), rest, value)})
-    return dataclasses.replace(obj, **{head: value})
+    """A copy of ``obj`` with the parameter at the dotted ``path`` replaced (dataclasses re-validated)."""
+    try:
+        return set_path(obj, path, value)
+    except ValueError as e:
+        if repr(path) in str(e):
+            raise
+        raise ValueError(f"cannot set {path!r}: {e}") from None
 
 
 def _uniform_count(params: Any, spec: Mapping[str, float]) -> int:
@@ -196,8 +267,61 @@ def check_action(action: Any, size: int, batch: int | None = None) -> np.ndarray
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape}, got {a.shape}: {action!r}")
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"action contains non-finite values: {a.tolist()}")
+        if batch is None:
+            raise ValueError(f"action contains non-finite values: {a.tolist()}")
+        bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
+        shown = ", ".join(f"{i}: {a[i].tolist()}" for i in bad[:8]) + (" ..." if len(bad) > 8 else "")
+        raise ValueError(f"actions of sub-envs {bad.tolist()} contain non-finite values ({shown})")
     return np.clip(a, -1.0, 1.0)
+
+
+# info entries that are flags (0/1 in the task's float info); the shells return them as numpy booleans
+BOOL_INFO_KEYS = ("crashed", "out_of_bounds", "flipped", "success", "in_tolerance", "diverged", "broached",
+                  "too_deep", "target_changed")
+RESET_OPTIONS = ("params",)
+
+
+def bool_info_keys(task: Any) -> tuple[str, ...]:
+    """The task's boolean info keys: ``task.bool_info_keys`` if it has one, else the known flag names it reports."""
+    keys = getattr(task, "bool_info_keys", None)
+    if keys is None:
+        keys = [k for k in task.info_keys if k in BOOL_INFO_KEYS]
+    return tuple(keys)
+
+
+def check_reset_options(task: Any, options: Mapping[str, Any] | None) -> None:
+    """Raise a ValueError naming reset options the shells do not know (and the allowed ones)."""
+    if not options:
+        return
+    allowed = RESET_OPTIONS + tuple(getattr(task, "reset_options", ()))
+    unknown = sorted(str(k) for k in options if k not in allowed)
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; allowed: {list(allowed)}")
+
+
+def check_human_render() -> None:
+    """Raise a clear error when ``render_mode="human"`` cannot open a window (no display and a
+    non-interactive matplotlib backend)."""
+    import os
+    import sys
+
+    import matplotlib
+
+    backend = str(matplotlib.get_backend()).lower()
+    try:
+        from matplotlib.backends import BackendFilter, backend_registry
+
+        non_interactive = set(backend_registry.list_builtin(BackendFilter.NON_INTERACTIVE))
+    except ImportError:  # matplotlib < 3.9
+        non_interactive = {"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"}
+    no_display = sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    if backend in non_interactive:
+        raise RuntimeError(
+            f"render_mode='human' needs a window, but matplotlib's backend is {backend!r} (non-interactive)"
+            + (" and no DISPLAY/WAYLAND_DISPLAY is set" if no_display else "")
+            + ". Use render_mode='rgb_array' (frames as uint8 arrays, e.g. with gymnasium.wrappers.RecordVideo) "
+              "or run with a display and an interactive backend (MPLBACKEND=TkAgg or QtAgg)."
+        )
 
 
 def coerce_params(task: Any, params: Any) -> Any:
@@ -267,9 +391,12 @@ class SixDofEnv(gym.Env):
         self.backend = _resolve_backend(backend)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
+        if render_mode == "human":
+            check_human_render()
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, (task.action_size,), dtype=np.float32)
         self.observation_space = _obs_space(task)
+        self._bool_keys = frozenset(bool_info_keys(task))
         self._core = _Core(task, _validate_spec(self.params, randomize), divergence_reward)
         self._state: ShellState | None = None
         self._key = None
@@ -279,6 +406,7 @@ class SixDofEnv(gym.Env):
         self._unravel = None
         self._cache_key = _cache_key(task, self._core)
         if self.backend == "jax":
+            enable_compile_cache()
             cached = _JIT_CACHE.get(self._cache_key)
             self._reset_fn = cached[0] if cached else jax.jit(self._reset_flat)
             self._step_fn = None  # built on the first reset, when the state's structure is known
@@ -326,6 +454,7 @@ class SixDofEnv(gym.Env):
 
     # -- gymnasium API ---------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        check_reset_options(self.task, options)
         super().reset(seed=seed)
         params = self.params
         if options and "params" in options:
@@ -347,7 +476,7 @@ class SixDofEnv(gym.Env):
         if self.render_mode is not None:
             self._record()
         obs = _to_obs(self._state.obs, self.observation_space)
-        return obs, {"state": np.asarray(self.task.truth(self._state.task), dtype=np.float64), "diverged": False}
+        return obs, {"state": np.asarray(self.task.truth(self._state.task), dtype=np.float64), "diverged": np.False_}
 
     def step(self, action: Any):
         if self._state is None and self._flat is None:
@@ -372,9 +501,10 @@ class SixDofEnv(gym.Env):
                 self._state, a, self.np_random.standard_normal(sn), self.np_random.uniform(size=su)
             )
         diverged = bool(out["diverged"])
-        info: dict[str, Any] = {k: float(v) for k, v in out["info"].items()}
+        flags = self._bool_keys
+        info: dict[str, Any] = {k: (np.bool_(float(v) > 0.5) if k in flags else float(v)) for k, v in out["info"].items()}
         info["state"] = np.asarray(out["truth"], dtype=np.float64)
-        info["diverged"] = diverged
+        info["diverged"] = np.bool_(diverged)
         if self.render_mode is not None:
             self._record()
             if self.render_mode == "human":
@@ -413,6 +543,78 @@ class SixDofEnv(gym.Env):
         return self._state
 
 
+class VectorCarry(NamedTuple):
+    """Everything a native vector env carries between steps (a pytree, on the device)."""
+
+    keys: Any  # (N, 2) per-sub-env JAX keys
+    state: Any  # batched ShellState
+    needs_reset: Any  # (N,) bool: NEXT_STEP autoreset pending
+    params: Any  # the env's nominal parameters (per-episode randomised ones are in state.params)
+
+
+class Rollout(NamedTuple):
+    """``num_steps`` steps of a native vector env stacked on a leading time axis (JAX arrays on the device)."""
+
+    obs: Any  # (K, N, obs_size) float32: the observation each action was chosen from
+    actions: Any  # (K, N, action_size): the actions as applied (clipped to [-1, 1])
+    rewards: Any  # (K, N)
+    terminated: Any  # (K, N) bool
+    truncated: Any  # (K, N) bool
+    info: Any  # dict of (K, N) arrays: the task's info keys (flags as bool), "diverged", "state" (K, N, truth);
+    #            SAME_STEP autoreset adds "final_obs" (K, N, obs_size)
+    next_obs: Any  # (N, obs_size) float32: the observation after the last step (obs[0] of the next rollout)
+
+
+def make_rollout(venv: "SixDofVectorEnv", policy_apply: Callable[[Any, Any, Any], Any], num_steps: int) -> Callable:
+    """A jitted ``lax.scan`` over ``num_steps`` steps of ``venv`` with autoreset inside, for on-device trainers.
+
+    ``policy_apply(policy_params, obs, key) -> actions`` must be a pure JAX function of the (N, obs_size)
+    float32 observations (exactly what :meth:`SixDofVectorEnv.step` returns) giving (N, action_size)
+    normalised actions (clipped to [-1, 1]; a non-finite action makes that sub-env diverge, it never raises
+    on the device). Returns ``fn(carry, policy_params, key) -> (carry, Rollout)`` with ``carry`` a
+    :class:`VectorCarry` (``venv.carry`` after a reset) and ``key`` a JAX key split into one key per step.
+    The result equals ``num_steps`` calls of ``venv.step`` with the same actions.
+    """
+    num_steps = int(num_steps)
+    if num_steps < 1:
+        raise ValueError(f"num_steps must be >= 1, got {num_steps}")
+    space = venv.single_observation_space
+    low, high = np.asarray(space.low), np.asarray(space.high)
+    layout = venv._packed_layout()
+    bool_keys = venv._bool_keys
+    act_dtype = jnp.result_type(float)
+
+    def to_obs(obs):
+        return jnp.clip(obs.astype(jnp.float32), low, high)
+
+    def run(carry, policy_params, key):
+        def body(c, k):
+            keys, state, needs, params = c
+            obs = to_obs(state.obs)
+            actions = jnp.clip(jnp.asarray(policy_apply(policy_params, obs, k), act_dtype), -1.0, 1.0)
+            keys, state, needs, packed = venv._batched_step(keys, state, needs, actions, params)
+            return VectorCarry(keys, state, needs, params), (obs, actions, packed)
+
+        carry, (obs, actions, packed) = jax.lax.scan(body, VectorCarry(*carry), jax.random.split(key, num_steps))
+        cols, i = {}, 0
+        for name, width in layout:
+            cols[name] = packed[..., i : i + width]
+            i += width
+        info = {}
+        for k in venv.task.info_keys:
+            c = cols["info:" + k][..., 0]
+            info[k] = c > 0.5 if k in bool_keys else c
+        info["diverged"] = cols["diverged"][..., 0] > 0.5
+        info["state"] = cols["truth"]
+        if "final_obs" in cols:
+            info["final_obs"] = to_obs(cols["final_obs"])
+        batch = Rollout(obs, actions, cols["reward"][..., 0], cols["terminated"][..., 0] > 0.5,
+                        cols["truncated"][..., 0] > 0.5, info, to_obs(carry.state.obs))
+        return carry, batch
+
+    return jax.jit(run)
+
+
 # --------------------------------------------------------------------------------------------------
 # Native vector environment (JAX, jitted and vmapped)
 # --------------------------------------------------------------------------------------------------
@@ -447,6 +649,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             raise ValueError("the native vector env runs on JAX only; use gymnasium.make_vec(..., vectorization_mode='sync') for numpy")
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        enable_compile_cache()
         mode = gym.vector.AutoresetMode(autoreset_mode or gym.vector.AutoresetMode.NEXT_STEP)
         if mode == gym.vector.AutoresetMode.DISABLED:
             raise ValueError("autoreset_mode DISABLED is not supported; use NEXT_STEP or SAME_STEP")
@@ -456,7 +659,10 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         self.max_episode_steps = max_episode_steps
         self.autoreset_mode = mode
         self.metadata = dict(self.metadata, autoreset_mode=mode)
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"the vector env renders sub-env 0 as 'rgb_array' only (or None), got render_mode={render_mode!r}")
         self.render_mode = render_mode
+        self._bool_keys = frozenset(bool_info_keys(task))
         self.single_action_space = spaces.Box(-1.0, 1.0, (task.action_size,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (self.num_envs, task.action_size), dtype=np.float32)
         self.single_observation_space = _obs_space(task)
@@ -488,11 +694,51 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             layout += [("final_obs", self.task.obs_size)]
         return layout
 
+    def _reset_where(self, mask, keys_src, keys_dst, state_dst, params):
+        """``keys_dst``/``state_dst`` with the sub-envs in ``mask`` replaced by a reset drawn from their key in
+        ``keys_src`` (exactly what a full vmapped reset gives those sub-envs).
+
+        Only the sub-envs that ended are reset: up to ``reset_capacity`` of them go through a fixed-size
+        gather -> vmapped reset -> scatter; a step where more ended falls back to one full reset, and a step
+        where none ended costs nothing (``lax.switch`` on the count).
+        """
+        n = mask.shape[0]
+        m = self.reset_capacity(n)
+        vreset = jax.vmap(self._core.reset_key, in_axes=(0, None))
+
+        def none(ops):
+            return ops
+
+        def full(ops):
+            kd, sd = ops
+            kr, sr = vreset(keys_src, params)
+            sel = lambda a, b: jnp.where(jnp.reshape(mask, mask.shape + (1,) * (b.ndim - 1)), a, b).astype(b.dtype)
+            return jax.tree_util.tree_map(sel, kr, kd), jax.tree_util.tree_map(sel, sr, sd)
+
+        def some(ops):
+            kd, sd = ops
+            idx = jnp.nonzero(mask, size=m, fill_value=n)[0]  # padded with n: dropped by the scatter
+            kr, sr = vreset(keys_src[jnp.minimum(idx, n - 1)], params)
+            put = lambda b, a: b.at[idx].set(a.astype(b.dtype), mode="drop")
+            return jax.tree_util.tree_map(put, kd, kr), jax.tree_util.tree_map(put, sd, sr)
+
+        count = jnp.sum(mask.astype(jnp.int32))
+        if m >= n:
+            return jax.lax.cond(count > 0, full, none, (keys_dst, state_dst))
+        branch = jnp.where(count == 0, 0, jnp.where(count <= m, 1, 2))
+        return jax.lax.switch(branch, (none, some, full), (keys_dst, state_dst))
+
+    @staticmethod
+    def reset_capacity(num_envs: int) -> int:
+        """How many sub-envs one step resets through the cheap gather/scatter path (more fall back to a full
+        reset of the batch): 1/16 of the batch, at least 8."""
+        return min(int(num_envs), max(8, -(-int(num_envs) // 16)))
+
     def _batched_step(self, keys, state, needs_reset, actions, params):
         """One jitted call for the whole batch: step all sub-envs, then reset the ones that need it.
 
-        Resets run under ``lax.cond`` on "any sub-env needs a reset", so batches whose episodes are all
-        running pay nothing for them. The outputs are packed into one (N, K) array (one device transfer).
+        Resets touch only the sub-envs that ended (see :meth:`_reset_where`), so a batch whose episodes are
+        all running pays nothing for them. The outputs are packed into one (N, K) array (one device transfer).
         """
         limit = self.max_episode_steps
         keys2, st2, out = jax.vmap(self._core.step_key)(keys, state, actions)
@@ -506,25 +752,14 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         info = out["info"]
         diverged = out["diverged"]
 
-        def reset_where(mask, keys_now, state_now):
-            def do(args):
-                k, st = args
-                k_r, st_r = jax.vmap(self._core.reset_key, in_axes=(0, None))(k, params)
-                sel = lambda a, b: jnp.where(jnp.reshape(mask, mask.shape + (1,) * (a.ndim - 1)), a, b)
-                return jax.tree_util.tree_map(sel, k_r, k), jax.tree_util.tree_map(sel, st_r, st)
-
-            return jax.lax.cond(jnp.any(mask), do, lambda a: a, (keys_now, state_now))
-
         if self.autoreset_mode == gym.vector.AutoresetMode.NEXT_STEP:
-            # sub-envs flagged last step are reset now instead of stepped (reward 0, not done)
-            keys_r, st_r = reset_where(needs_reset, keys, state)
+            # sub-envs flagged last step are reset now (from their pre-step key) instead of stepped
+            # (reward 0, not done)
             nr = needs_reset
             col = nr[:, None]
-            keys_out = jnp.where(col, keys_r, keys2)
-            st_out = jax.tree_util.tree_map(
-                lambda a, b: jnp.where(jnp.reshape(nr, nr.shape + (1,) * (a.ndim - 1)), a, b), st_r, st2)
-            obs = jnp.where(col, st_r.obs, obs)
-            truth = jnp.where(col, jax.vmap(self.task.truth)(st_r.task), truth)
+            keys_out, st_out = self._reset_where(nr, keys, keys2, st2, params)
+            obs = jnp.where(col, st_out.obs, obs)
+            truth = jnp.where(col, jax.vmap(self.task.truth)(st_out.task), truth)
             reward = jnp.where(nr, 0.0, reward)
             terminated = terminated & ~nr
             truncated = truncated & ~nr
@@ -535,7 +770,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         else:  # SAME_STEP: reset right away; the last observation goes to info["final_obs"]
             done = terminated | truncated
             final_obs = obs
-            keys_out, st_out = reset_where(done, keys2, st2)
+            keys_out, st_out = self._reset_where(done, keys2, keys2, st2, params)
             obs = jnp.where(done[:, None], st_out.obs, obs)
             next_needs = jnp.zeros_like(done)
         dtype = obs.dtype
@@ -549,6 +784,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         return keys_out, st_out, next_needs, packed
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
+        check_reset_options(self.task, options)
         super().reset(seed=seed if seed is None or isinstance(seed, int) else int(list(seed)[0]))
         if seed is None:
             seeds = [int(s) for s in self.np_random.integers(2**31 - 1, size=self.num_envs)]
@@ -584,7 +820,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         mask = np.ones(self.num_envs, dtype=bool)
         info: dict[str, Any] = {}
         for k in self.task.info_keys:
-            info[k] = cols["info:" + k][:, 0].astype(np.float64)
+            col = cols["info:" + k][:, 0]
+            info[k] = col > 0.5 if k in self._bool_keys else col.astype(np.float64)
             info["_" + k] = mask
         info["state"] = cols["truth"].astype(np.float64)
         info["_state"] = mask
@@ -618,3 +855,35 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
     def state(self) -> Any:
         """The batched shell state (leading axis = sub-env)."""
         return self._state
+
+    @property
+    def carry(self) -> VectorCarry:
+        """The env's device state as one pytree (input of the functions from :func:`make_rollout`)."""
+        if self._state is None:
+            raise RuntimeError("call reset() before using the carry")
+        return VectorCarry(self._keys, self._state, self._needs_reset, self._params_dev)
+
+    @carry.setter
+    def carry(self, value: VectorCarry) -> None:
+        self._keys, self._state, self._needs_reset, self._params_dev = VectorCarry(*value)
+
+    def rollout(self, policy_fn: Callable[[Any, Any, Any], Any], num_steps: int, policy_params: Any = None,
+                key: Any = None) -> Rollout:
+        """Run ``num_steps`` steps on the device in one jitted ``lax.scan`` (autoreset inside) and advance the env.
+
+        ``policy_fn(policy_params, obs, key) -> actions`` is a pure JAX function (see :func:`make_rollout`);
+        ``key`` (a JAX key, default ``PRNGKey(0)``) is split into one key per step. Equals ``num_steps``
+        calls of :meth:`step` with the policy's actions; returns a :class:`Rollout` of JAX arrays (K, N, ...).
+        The jitted function is cached per (policy_fn, num_steps): pass the same function object each time.
+        """
+        if self._state is None:
+            raise RuntimeError("call reset() before rollout()")
+        cache = self.__dict__.setdefault("_rollout_fns", {})
+        fn = cache.get((policy_fn, int(num_steps)))
+        if fn is None:
+            fn = cache[(policy_fn, int(num_steps))] = make_rollout(self, policy_fn, num_steps)
+        if key is None:
+            key = jax.random.PRNGKey(0)
+        carry, batch = fn(self.carry, policy_params, key)
+        self.carry = carry
+        return batch

@@ -28,7 +28,8 @@ def effect_name_of_path(path: str) -> str | None:
 
 
 def params_from_theta(base: Any, specs: Sequence[ParamSpec], theta: Mapping[str, float] | Sequence[float],
-                      registry: EffectRegistry, *, keep_neutral: bool = False) -> Any:
+                      registry: EffectRegistry, *, keep_neutral: bool = False, validate: bool = True,
+                      extra: Mapping[str, Any] | None = None) -> Any:
     """``base`` vehicle params with every spec's value written at its path (``offset + factor * value``).
 
     ``theta`` is a dict name -> value or a vector in the order of ``specs``. Specs without a path are model-only
@@ -37,8 +38,10 @@ def params_from_theta(base: Any, specs: Sequence[ParamSpec], theta: Mapping[str,
     tracers (for fitting under ``jit``/``grad``).
 
     All values are gathered first and written with one ``dataclasses.replace`` of ``base`` (one validation), so
-    the mapping is cheap enough to run inside every prediction of a fit. Paths deeper than ``field[.key][i]``
-    fall back to :func:`sixdof.dynamics.effects.set_path`.
+    the mapping is cheap enough to run inside every prediction of a fit; ``validate=False`` skips even that (a
+    fit's inner loop: the bounds keep values physical, and the final parameters are validated when loaded).
+    ``extra`` holds further top-level field values written in the same replace (e.g. a derived time constant).
+    Paths deeper than ``field[.key][i]`` fall back to :func:`sixdof.dynamics.effects.set_path`.
     """
     import dataclasses
 
@@ -83,7 +86,15 @@ def params_from_theta(base: Any, specs: Sequence[ParamSpec], theta: Mapping[str,
                 del effects[name]
     if touched or "effects" in fields:
         fields["effects"] = effects
-    p = dataclasses.replace(base, **fields) if fields else base
+    fields.update(extra or {})
+    if not fields:
+        p = base
+    elif validate:
+        p = dataclasses.replace(base, **fields)
+    else:
+        from sixdof.dynamics.params import replace_unchecked
+
+        p = replace_unchecked(base, **fields)
     for path, v, default in deep:
         p = set_path(p, path, v, default=default)
     return p

@@ -256,14 +256,16 @@ class QuadModel(GreyBoxModel):
     def rotor_radius(self) -> float:
         return float(self.params.rotor_radius)
 
-    def vehicle_params(self, theta: Any, *, keep_neutral: bool = False) -> qd.QuadParams:
+    def vehicle_params(self, theta: Any, *, keep_neutral: bool = False, validate: bool = True) -> qd.QuadParams:
         """The QuadParams of a full parameter vector (or name -> value dict, missing names neutral):
-        :func:`~sixdof.identify.mapping.params_from_theta`, with ``motor_tau_up`` scaled like ``motor_tau``."""
+        :func:`~sixdof.identify.mapping.params_from_theta`, with ``motor_tau_up`` scaled like ``motor_tau``
+        (``validate=False``: the fit's inner loop, see there)."""
         if isinstance(theta, Mapping):
             theta = self.theta_from(dict(theta))
-        p = params_from_theta(self.params, self.specs, theta, QUAD_EFFECTS, keep_neutral=keep_neutral)
-        ratio = p.motor_tau / self.params.motor_tau
-        return dataclasses.replace(p, motor_tau_up=self.params.motor_tau_up * ratio)
+        tau = self.spec("motor_tau")
+        ratio = (tau.offset + tau.factor * theta[self.names.index("motor_tau")]) / self.params.motor_tau
+        return params_from_theta(self.params, self.specs, theta, QUAD_EFFECTS, keep_neutral=keep_neutral,
+                                 validate=validate, extra={"motor_tau_up": self.params.motor_tau_up * ratio})
 
     # -- nominal thrust map (theta-independent: the logged commands)
     def rotor_speeds(self, cmd: np.ndarray) -> np.ndarray:
@@ -378,7 +380,7 @@ class QuadModel(GreyBoxModel):
 
     def predict(self, theta: np.ndarray, data: ModelData) -> np.ndarray:
         c = self._cache(data)
-        p = self.vehicle_params(theta, keep_neutral=True)
+        p = self.vehicle_params(theta, keep_neutral=True, validate=False)
         S, f_w, f_b, tau0, unit, drag = (np.asarray(a) for a in self._terms()(p, c["X"], c["W"], c["V"], c["VB"]))
         # vertical channel: sum of true thrusts through the motor lag, drag and external force along the axis
         Fsum = self._lag((S * c["F0"]).sum(axis=1), float(p.motor_tau), data)

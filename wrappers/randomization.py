@@ -7,8 +7,8 @@ from typing import Any, Callable, Mapping
 import gymnasium as gym
 import numpy as np
 
-from sixdof.envs.shell import get_param as _get
-from sixdof.envs.shell import set_param as _set
+from sixdof.dynamics.effects import get_path as _get
+from sixdof.dynamics.effects import set_path as _set
 
 __all__ = ["DomainRandomization"]
 
@@ -18,6 +18,8 @@ class DomainRandomization(gym.Wrapper):
 
     ``ranges`` maps a dotted parameter path to ``(low, high)`` absolute bounds (uniform) or to a float
     ``r`` (relative: the nominal value times U(1 - r, 1 + r)); array parameters get one draw per element.
+    Paths reach into mappings such as a vehicle's effects (``"vehicle.effects.thrust_factor"``, one element:
+    ``"vehicle.effects.thrust_factor[2]"``; see :func:`sixdof.dynamics.effects.get_path`).
     ``sampler(rng, nominal_params) -> params`` replaces ``ranges`` for anything else. The draws come from
     ``self.rng`` (a numpy Generator), seeded by ``reset(seed=...)``, and the sampled parameters are validated (an
     impossible draw such as a negative mass raises). The episode's parameters are in ``info["params"]``.

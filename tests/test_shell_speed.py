@@ -1,0 +1,199 @@
+"""Shell-level speed and API features: on-device rollouts, masked autoreset, compile cache, API errors and flags."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import sixdof  # noqa: F401  (registers the ids)
+from sixdof.dynamics.params import params_dataclass
+from sixdof.envs.shell import get_param, make_rollout, randomize_params, set_param
+
+jax = pytest.importorskip("jax")
+jnp = jax.numpy
+
+ENV_ID = "QuadHover-v0"
+
+
+def _policy(w, obs, key):
+    """A deterministic linear policy of the observation (key unused), in [-1, 1] after the env's clip."""
+    del key
+    return jnp.tanh(obs @ w)
+
+
+def _weights(venv, seed=0):
+    rng = np.random.default_rng(seed)
+    n_obs, n_act = venv.single_observation_space.shape[0], venv.single_action_space.shape[0]
+    return jnp.asarray(rng.normal(0.0, 2.0, size=(n_obs, n_act)))
+
+
+@pytest.mark.parametrize("mode", ["next", "same"])
+def test_rollout_equals_repeated_step_calls_with_autoreset(mode):
+    """K steps in one lax.scan == K calls of step() (obs, actions, rewards, flags), resets included."""
+    am = gym.vector.AutoresetMode.NEXT_STEP if mode == "next" else gym.vector.AutoresetMode.SAME_STEP
+    n, k = 12, 30
+    kw = dict(num_envs=n, max_episode_steps=9, autoreset_mode=am)
+    a_env, b_env = gym.make_vec(ENV_ID, **kw), gym.make_vec(ENV_ID, **kw)
+    w = _weights(a_env)
+    obs_b, _ = b_env.reset(seed=5)
+    a_env.reset(seed=5)
+    if mode == "next":  # the method, which advances the env
+        batch = a_env.unwrapped.rollout(_policy, k, policy_params=w)
+    else:  # the functional form on an explicit carry
+        carry, batch = make_rollout(a_env.unwrapped, _policy, k)(a_env.unwrapped.carry, w, jax.random.PRNGKey(0))
+        a_env.unwrapped.carry = carry
+    ends = 0
+    for t in range(k):
+        np.testing.assert_allclose(np.asarray(batch.obs[t]), obs_b, rtol=1e-6, atol=1e-6)
+        act = np.asarray(_policy(w, jnp.asarray(obs_b), None))
+        np.testing.assert_allclose(np.asarray(batch.actions[t]), np.clip(act, -1, 1), rtol=1e-6, atol=1e-7)
+        obs_b, rew, term, trunc, info = b_env.step(act)
+        np.testing.assert_allclose(np.asarray(batch.rewards[t]), rew, rtol=1e-6, atol=1e-6)
+        np.testing.assert_array_equal(np.asarray(batch.terminated[t]), term)
+        np.testing.assert_array_equal(np.asarray(batch.truncated[t]), trunc)
+        np.testing.assert_array_equal(np.asarray(batch.info["crashed"][t]), info["crashed"])
+        if mode == "same":
+            np.testing.assert_allclose(np.asarray(batch.info["final_obs"][t]), info["final_obs"], rtol=1e-6, atol=1e-6)
+        ends += int(np.sum(term | trunc))
+    assert ends >= n  # every sub-env ended at least once (limit 9 < 30): autoreset ran inside the scan
+    np.testing.assert_allclose(np.asarray(batch.next_obs), obs_b, rtol=1e-6, atol=1e-6)
+    # the env advanced: the next step() continues from the rollout's end
+    act = np.zeros((n, a_env.single_action_space.shape[0]), np.float32)
+    np.testing.assert_allclose(a_env.step(act)[0], b_env.step(act)[0], rtol=1e-6, atol=1e-6)
+
+
+def test_masked_reset_equals_full_reset_for_any_count():
+    """The gather/scatter reset of the sub-envs that ended equals the full vmapped reset on those sub-envs."""
+    n = 20
+    venv = gym.make_vec(ENV_ID, num_envs=n).unwrapped
+    assert venv.reset_capacity(n) < n  # so all three branches (none, some, all) are exercised
+    venv.reset(seed=3)
+    keys, state, params = venv._keys, venv._state, venv._params_dev
+    other_keys = jax.vmap(lambda k: jax.random.fold_in(k, 7))(keys)
+    fresh_keys, fresh = jax.vmap(venv._core.reset_key, in_axes=(0, None))(other_keys, params)
+    fn = jax.jit(venv._reset_where)
+    rng = np.random.default_rng(1)
+    for count in (0, 3, venv.reset_capacity(n), 15, n):
+        mask = np.zeros(n, bool)
+        mask[rng.choice(n, count, replace=False)] = True
+        k_out, s_out = fn(jnp.asarray(mask), other_keys, keys, state, params)
+        sel = lambda a, b: np.where(mask.reshape((n,) + (1,) * (np.ndim(a) - 1)), a, b)
+        for got, want in zip(jax.tree_util.tree_leaves((k_out, s_out)),
+                             jax.tree_util.tree_leaves(jax.tree_util.tree_map(sel, (fresh_keys, fresh), (keys, state)))):
+            # equal up to the last bit of float64 (a batch of m vs N resets may fuse differently)
+            np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-12, atol=1e-15)
+
+
+def test_unknown_reset_option_raises_naming_it():
+    env = gym.make(ENV_ID)
+    with pytest.raises(ValueError, match=r"unknown reset option.*'prams'.*allowed.*'params'"):
+        env.reset(seed=0, options={"prams": None})
+    env.reset(seed=0, options={"params": env.unwrapped.params})  # the known one still works
+    venv = gym.make_vec(ENV_ID, num_envs=2)
+    with pytest.raises(ValueError, match=r"unknown reset option.*'foo'"):
+        venv.reset(seed=0, options={"foo": 1})
+
+
+def test_flags_are_numpy_bools_in_single_and_vector_info():
+    env = gym.make(ENV_ID)
+    _, info0 = env.reset(seed=0)
+    assert isinstance(info0["diverged"], np.bool_)
+    _, _, _, _, info = env.step(np.zeros(env.action_space.shape, np.float32))
+    for k in ("crashed", "out_of_bounds", "flipped", "success", "in_tolerance", "diverged"):
+        assert isinstance(info[k], np.bool_), (k, type(info[k]))
+    assert isinstance(info["position_error"], float)
+    venv = gym.make_vec(ENV_ID, num_envs=3)
+    venv.reset(seed=0)
+    _, _, _, _, vinfo = venv.step(np.zeros(venv.action_space.shape, np.float32))
+    for k in ("crashed", "out_of_bounds", "flipped", "success", "in_tolerance", "diverged"):
+        assert vinfo[k].dtype == np.bool_ and vinfo[k].shape == (3,), k
+    assert vinfo["position_error"].dtype == np.float64
+
+
+def test_vector_non_finite_action_error_names_the_sub_envs():
+    venv = gym.make_vec(ENV_ID, num_envs=5)
+    venv.reset(seed=0)
+    a = np.zeros(venv.action_space.shape, np.float32)
+    a[1, 0], a[3, 2] = np.nan, np.inf
+    with pytest.raises(ValueError, match=r"sub-envs \[1, 3\]"):
+        venv.step(a)
+
+
+def test_human_render_on_headless_machine_raises_clearly(monkeypatch):
+    import matplotlib
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(matplotlib, "get_backend", lambda: "agg")
+    with pytest.raises(RuntimeError, match="render_mode='human'.*rgb_array"):
+        gym.make(ENV_ID, render_mode="human")
+
+
+@params_dataclass
+class _Veh:
+    mass: float = 1.0
+    effects: dict = dataclasses.field(default_factory=dict)
+
+
+@params_dataclass
+class _Task:
+    vehicle: _Veh = dataclasses.field(default_factory=_Veh)
+
+
+def test_dotted_paths_reach_into_effect_mappings():
+    p = _Task(vehicle=_Veh(effects={"thrust_factor": np.array([1.0, 1.0, 1.0, 1.0])}))
+    np.testing.assert_array_equal(get_param(p, "vehicle.effects.thrust_factor"), np.ones(4))
+    assert get_param(p, "vehicle.effects.thrust_factor[2]") == 1.0
+    q = set_param(p, "vehicle.effects.thrust_factor[2]", 0.8)
+    assert get_param(q, "vehicle.effects.thrust_factor").tolist() == [1.0, 1.0, 0.8, 1.0]
+    assert get_param(p, "vehicle.effects.thrust_factor")[2] == 1.0  # the original is untouched
+    with pytest.raises(ValueError, match="thrust_fctor"):
+        get_param(p, "vehicle.effects.thrust_fctor")
+    with pytest.raises(ValueError, match="vehicle.mas"):
+        set_param(p, "vehicle.mas", 2.0)
+    # randomize scales each element by its own U(1 - r, 1 + r) factor, also inside jit
+    u = np.array([0.0, 0.25, 0.75, 1.0])
+    r = randomize_params(p, {"vehicle.effects.thrust_factor": 0.1}, u)
+    np.testing.assert_allclose(get_param(r, "vehicle.effects.thrust_factor"), 1.0 + 0.1 * (2 * u - 1))
+    rj = jax.jit(lambda uu: randomize_params(p, {"vehicle.effects.thrust_factor[1]": 0.1}, uu))(jnp.array([1.0]))
+    np.testing.assert_allclose(np.asarray(get_param(rj, "vehicle.effects.thrust_factor")), [1.0, 1.1, 1.0, 1.0])
+
+
+def test_randomize_path_errors_name_the_path():
+    with pytest.raises(ValueError, match="vehicle.masss"):
+        gym.make(ENV_ID, randomize={"vehicle.masss": 0.1})
+    with pytest.raises(ValueError, match="vehicle.effects.no_such_effect"):
+        gym.make_vec(ENV_ID, num_envs=2, randomize={"vehicle.effects.no_such_effect": 0.1})
+
+
+def test_compile_cache_dir_from_env_var_and_off(tmp_path):
+    """A fresh process (no user JAX cache setting) writes compiled shells to $SIXDOF_JAX_CACHE; 'off' disables."""
+    code = ("import gymnasium as gym, jax, sixdof\n"
+            "env = gym.make('QuadHover-v0')\n"  # constructing a JAX shell turns the cache on
+            "print('DIR', jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs)\n"
+            "jax.config.update('jax_persistent_cache_min_compile_time_secs', 0.0)\n"  # cache even a tiny compile
+            "print(jax.jit(lambda x: x * 2.0 + 1.0)(jax.numpy.ones(3)))\n")
+    base = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", "SIXDOF_JAX_CACHE")}
+    cache = tmp_path / "cache"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         env={**base, "SIXDOF_JAX_CACHE": str(cache), "JAX_PLATFORMS": "cpu"})
+    assert out.returncode == 0, out.stderr
+    assert f"DIR {cache} 0.5" in out.stdout
+    assert cache.is_dir() and any(cache.iterdir())  # JAX wrote the compiled function there
+    off = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         env={**base, "SIXDOF_JAX_CACHE": "off", "JAX_PLATFORMS": "cpu"})
+    assert off.returncode == 0, off.stderr
+    assert "DIR None 1.0" in off.stdout
+
+
+def test_user_cache_setting_is_left_alone():
+    before = jax.config.jax_compilation_cache_dir  # set by tests/conftest.py, like a user would
+    assert before
+    gym.make(ENV_ID).reset(seed=0)
+    assert jax.config.jax_compilation_cache_dir == before
