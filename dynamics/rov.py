@@ -85,6 +85,7 @@ __all__ = [
     "mass_matrix",
     "allocation_matrix",
     "allocate",
+    "wrench_allocation",
     "saturate",
     "thruster_forces",
     "command_to_thrust",
@@ -326,6 +327,24 @@ def thruster_forces(u: Array, params: ROVParams, consts: ROVConstants | None = N
     xp = namespace(u, params)
     c = rov_constants(params, xp) if consts is None else consts
     return apply_actuator_effects(xp.clip(u, c.t_min, c.t_max), params)
+
+
+def wrench_allocation(params: ROVParams) -> tuple[np.ndarray, np.ndarray]:
+    """Onboard mixer of the nominal geometry, computed once with numpy: ``(pinv(B_T) (8, 6), wrench_max (6,))``,
+    ``wrench_max[i]`` the largest symmetric wrench along axis i [N, N m] that no thruster limit cuts
+    (the scale of a normalised wrench command)."""
+    B = np.asarray(allocation_matrix(params), dtype=np.float64)
+    P = np.linalg.pinv(B)
+    t_max = np.asarray(params.thrust_max, dtype=np.float64)
+    t_min = np.asarray(params.thrust_min, dtype=np.float64)
+
+    def scale(col: np.ndarray) -> float:
+        pos, neg = col > 1e-12, col < -1e-12
+        r = np.where(pos, t_max / np.where(pos, col, 1.0), np.where(neg, t_min / np.where(neg, col, 1.0), np.inf))
+        return float(r.min())
+
+    w = np.array([min(scale(P[:, i]), scale(-P[:, i])) for i in range(6)])
+    return P, w
 
 
 def allocate(tau: Array, params: ROVParams) -> Array:

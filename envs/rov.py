@@ -147,22 +147,6 @@ def usbl_params(slant_range: float = 5.0, dt: float = 0.1, rate_hz: float = USBL
                           channel=ChannelParams(rate_hz=rate_hz, latency_steps=int(round(latency / dt))))
 
 
-def _nominal_allocation(vehicle: rv.ROVParams) -> tuple[np.ndarray, np.ndarray]:
-    """(pinv(B_T) (8x6), largest symmetric single-axis wrench (6,)) of a vehicle, computed with numpy."""
-    B = np.asarray(rv.allocation_matrix(vehicle), dtype=np.float64)
-    P = np.linalg.pinv(B)
-    t_max = np.asarray(vehicle.thrust_max, dtype=np.float64)
-    t_min = np.asarray(vehicle.thrust_min, dtype=np.float64)
-
-    def scale(col: np.ndarray) -> float:
-        pos, neg = col > 1e-12, col < -1e-12
-        r = np.where(pos, t_max / np.where(pos, col, 1.0), np.where(neg, t_min / np.where(neg, col, 1.0), np.inf))
-        return float(r.min())
-
-    w = np.array([min(scale(P[:, i]), scale(-P[:, i])) for i in range(6)])
-    return P, w
-
-
 @params_dataclass
 class ROVTaskParams:
     """Everything a station-keeping episode depends on (a pytree; ``randomize`` paths start here).
@@ -213,7 +197,7 @@ class ROVTaskParams:
         if self.current is None:
             object.__setattr__(self, "current", CurrentParams())
         if self.alloc_pinv is None or self.wrench_max is None:
-            P, w = _nominal_allocation(self.vehicle)
+            P, w = rv.wrench_allocation(self.vehicle)
             object.__setattr__(self, "alloc_pinv", P)
             object.__setattr__(self, "wrench_max", w)
 
@@ -334,7 +318,7 @@ class ROVTask:
                              current_on=bool(current))
         p = dataclasses.replace(base, **overrides) if overrides else base
         if "vehicle" in overrides and "alloc_pinv" not in overrides and "wrench_max" not in overrides:
-            P, w = _nominal_allocation(p.vehicle)  # the mixer of the vehicle that was passed
+            P, w = rv.wrench_allocation(p.vehicle)  # the mixer of the vehicle that was passed
             p = dataclasses.replace(p, alloc_pinv=P, wrench_max=w)
         self._params = p
         self.dt = float(dt)
