@@ -79,7 +79,7 @@ def enable_compile_cache() -> str | None:
     global _COMPILE_CACHE_DONE
     if not HAS_JAX:
         return None
-    current = jax.config.jax_compilation_cache_dir
+    current = jax.config.read("jax_compilation_cache_dir")
     if _COMPILE_CACHE_DONE or current:
         _COMPILE_CACHE_DONE = True
         return current or None
@@ -95,7 +95,7 @@ def enable_compile_cache() -> str | None:
         gym.logger.warn(f"sixdof: JAX compilation cache disabled, cannot create {path}: {e}")
         return None
     jax.config.update("jax_compilation_cache_dir", path)
-    if jax.config.jax_persistent_cache_min_compile_time_secs == 1.0:  # JAX's default: not set by the user
+    if jax.config.read("jax_persistent_cache_min_compile_time_secs") == 1.0:  # JAX's default: not set by the user
         jax.config.update("jax_persistent_cache_min_compile_time_secs", COMPILE_CACHE_MIN_SECONDS)
     return path
 
@@ -395,21 +395,21 @@ class SixDofEnv(gym.Env):
             check_human_render()
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, (task.action_size,), dtype=np.float32)
-        self.observation_space = _obs_space(task)
+        self.observation_space: spaces.Box = _obs_space(task)
         self._bool_keys = frozenset(bool_info_keys(task))
         self._core = _Core(task, _validate_spec(self.params, randomize), divergence_reward)
-        self._state: ShellState | None = None
-        self._key = None
+        self._state: Any = None  # ShellState (numpy backend, or materialised lazily from the JAX flat vector)
+        self._key: Any = None
         self._trajectory: list[np.ndarray] = []
-        self._renderer = None
-        self._flat = None  # JAX backend: the shell state raveled into one vector (fast dispatch)
-        self._unravel = None
+        self._renderer: Any = None
+        self._flat: Any = None  # JAX backend: the shell state raveled into one vector (fast dispatch)
+        self._unravel: Any = None
         self._cache_key = _cache_key(task, self._core)
         if self.backend == "jax":
             enable_compile_cache()
-            cached = _JIT_CACHE.get(self._cache_key)
+            cached = _JIT_CACHE.get(self._cache_key) if self._cache_key is not None else None
             self._reset_fn = cached[0] if cached else jax.jit(self._reset_flat)
-            self._step_fn = None  # built on the first reset, when the state's structure is known
+            self._step_fn: Any = None  # built on the first reset, when the state's structure is known
 
     # The JAX path carries the whole shell state as one flat vector, so each step is a single jitted
     # call with three array arguments (per-leaf dispatch of a ~100-leaf pytree would dominate the step).
@@ -449,7 +449,7 @@ class SixDofEnv(gym.Env):
 
         self._step_fn = jax.jit(step_flat)
         if key is not None:
-            _JIT_CACHE[self._cache_key] = (self._reset_fn, None)
+            _JIT_CACHE[self._cache_key] = (self._reset_fn, None)  # type: ignore[index]  # guarded by the if above
             _JIT_CACHE[key] = (self._reset_fn, self._step_fn)
 
     # -- gymnasium API ---------------------------------------------------------------------------
@@ -532,6 +532,7 @@ class SixDofEnv(gym.Env):
     # -- helpers ---------------------------------------------------------------------------------
     def _record(self) -> None:
         st = self.state
+        assert st is not None, "render before reset"
         data = self.task.render_data(st.task, st.params)
         self._trajectory.append(np.asarray(data["position"], dtype=np.float64))
 
@@ -578,7 +579,7 @@ def make_rollout(venv: "SixDofVectorEnv", policy_apply: Callable[[Any, Any, Any]
     num_steps = int(num_steps)
     if num_steps < 1:
         raise ValueError(f"num_steps must be >= 1, got {num_steps}")
-    space = venv.single_observation_space
+    space: Any = venv.single_observation_space  # a Box
     low, high = np.asarray(space.low), np.asarray(space.high)
     layout = venv._packed_layout()
     bool_keys = venv._bool_keys
@@ -665,13 +666,13 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         self._bool_keys = frozenset(bool_info_keys(task))
         self.single_action_space = spaces.Box(-1.0, 1.0, (task.action_size,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (self.num_envs, task.action_size), dtype=np.float32)
-        self.single_observation_space = _obs_space(task)
-        self.observation_space = _obs_space(task, self.num_envs)
+        self.single_observation_space: spaces.Box = _obs_space(task)
+        self.observation_space: spaces.Box = _obs_space(task, self.num_envs)
         self._core = _Core(task, _validate_spec(self.params, randomize), divergence_reward)
-        self._keys = None
-        self._state = None
-        self._needs_reset = None
-        self._renderer = None
+        self._keys: Any = None
+        self._state: Any = None
+        self._needs_reset: Any = None
+        self._renderer: Any = None
         self._truth_size = int(jax.eval_shape(
             lambda k: task.truth(self._core.reset_key(k, self.params)[1].task), jax.random.PRNGKey(0)).shape[0])
         key = _cache_key(task, self._core)
@@ -684,7 +685,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             cached = (jax.jit(jax.vmap(self._core.reset_key, in_axes=(0, None))), jax.jit(self._batched_step))
             if key is not None:
                 _JIT_CACHE[key] = cached
-        self._reset_fn, self._step_fn = cached
+        self._reset_fn: Any = cached[0]
+        self._step_fn: Any = cached[1]
 
     def _packed_layout(self) -> list[tuple[str, int]]:
         layout = [("obs", self.task.obs_size), ("reward", 1), ("terminated", 1), ("truncated", 1), ("diverged", 1)]
