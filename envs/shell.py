@@ -79,7 +79,7 @@ def enable_compile_cache() -> str | None:
     global _COMPILE_CACHE_DONE
     if not HAS_JAX:
         return None
-    current = jax.config.read("jax_compilation_cache_dir")
+    current = getattr(jax.config, "jax_compilation_cache_dir")  # noqa: B009 (not in jax.config stubs)
     if _COMPILE_CACHE_DONE or current:
         _COMPILE_CACHE_DONE = True
         return current or None
@@ -95,7 +95,7 @@ def enable_compile_cache() -> str | None:
         gym.logger.warn(f"sixdof: JAX compilation cache disabled, cannot create {path}: {e}")
         return None
     jax.config.update("jax_compilation_cache_dir", path)
-    if jax.config.read("jax_persistent_cache_min_compile_time_secs") == 1.0:  # JAX's default: not set by the user
+    if getattr(jax.config, "jax_persistent_cache_min_compile_time_secs") == 1.0:  # noqa: B009  # JAX's default: not set by the user
         jax.config.update("jax_persistent_cache_min_compile_time_secs", COMPILE_CACHE_MIN_SECONDS)
     return path
 
