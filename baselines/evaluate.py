@@ -6,6 +6,10 @@ Usage::
     python -m sixdof.baselines.evaluate --env QuadHover-v0 --policy runs/ppo/QuadHover-v0_s0/best_policy.zip \\
         --scenarios nominal wind --steps 300
 
+``--env-kwargs KEY=VALUE ...`` has the syntax of ``train`` (:func:`sixdof.baselines.train.parse_env_kwargs`).
+A user error (unknown env id, env kwarg, scenario, a missing or mismatched policy zip) is one line on stderr
+and exit status 2.
+
 Agents: the tuned PID of each env (:func:`sixdof.baselines.agent.make_pid`, unless ``--no-pid``) and the
 trained policies given with ``--policy [ENV=]ZIP`` (a zip written by :func:`sixdof.baselines.train.save_policy`
 knows its env id); without ``--policy`` the committed ``baselines/policies/*_<env id>.zip`` are used.
@@ -52,7 +56,7 @@ import sixdof  # noqa: F401  (registers the env ids)
 from sixdof.baselines.scenarios import ENV_METRICS, Scenario, scenario_suite
 
 __all__ = ["METRICS", "POLICIES_DIR", "EpisodeData", "run_episodes", "episode_metrics", "evaluate",
-           "default_policies", "write_tables", "plot_curves", "main"]
+           "default_policies", "write_tables", "plot_curves", "check_policy", "main"]
 
 POLICIES_DIR = Path(__file__).resolve().parent / "policies"
 #: (column, header, unit) of the summary tables, in order
@@ -482,7 +486,10 @@ def plot_curves(env_id: str, items: Sequence[tuple[Scenario, Mapping[str, Episod
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m sixdof.baselines.evaluate", description=__doc__.split("\n\n")[0])
+    from sixdof.baselines.train import ENV_KWARGS_HELP, OneLineParser, known_env_ids
+
+    p = OneLineParser(prog="python -m sixdof.baselines.evaluate", description=__doc__.split("\n\n")[0],
+                      epilog="env ids: " + ", ".join(known_env_ids()))
     p.add_argument("--env", nargs="+", default=["QuadHover-v0", "AUVDepth-v0"])
     p.add_argument("--policy", nargs="*", default=None, metavar="[ENV=]ZIP",
                    help="trained policies (default: baselines/policies/*_<env>.zip); ENV= if the zip has no metadata")
@@ -493,30 +500,84 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=None, help="episode length cap (default: max_episode_steps)")
     p.add_argument("--out", default="runs/benchmark")
     p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--env-kwargs", default=None, help="JSON dict of env kwargs for every scenario")
+    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="for every scenario (under the scenario's own kwargs): " + ENV_KWARGS_HELP)
     return p
 
 
-def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-    policies = None
-    if args.policy is not None:
-        from sixdof.baselines.train import load_policy
+def check_policy(path: str | Path, env_id: str | None = None) -> Any:
+    """Load a policy zip for a CLI: a missing or unreadable file, or one whose observation shape does not fit
+    ``env_id``, raises :class:`~sixdof.baselines.train.CLIError`. Returns the loaded policy."""
+    import zipfile
 
+    import gymnasium as gym
+
+    from sixdof.baselines.train import CLIError, load_policy
+
+    p = Path(path)
+    if not p.is_file():
+        raise CLIError(f"--policy {path}: no such file")
+    try:
+        pol = load_policy(p)
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError, json.JSONDecodeError) as exc:
+        raise CLIError(f"--policy {path}: not a policy zip written by sixdof.baselines.train ({exc})") from None
+    if env_id is not None:
+        env = gym.make(env_id, backend="numpy")
+        want = tuple(env.observation_space.shape)
+        env.close()
+        have = tuple(pol.model.observation_space.shape)
+        if want != have:
+            trained = f" (trained on {pol.env_id})" if pol.env_id else ""
+            raise CLIError(f"--policy {path}: observation shape {have}{trained} does not fit {env_id}'s {want}")
+    return pol
+
+
+def _main(argv: list[str]) -> dict[str, Any]:
+    from sixdof.baselines.train import CLIError, check_env_id, check_env_kwargs, parse_env_kwargs
+
+    args = _parser().parse_args(argv)
+    for env_id in args.env:
+        check_env_id(env_id)
+    env_kwargs = parse_env_kwargs(args.env_kwargs)
+    for env_id in args.env:
+        check_env_kwargs(env_id, env_kwargs, exclude=("backend", "render_mode"))  # the native JAX vector env
+    if args.scenarios is not None:
+        known = {s.name for env_id in args.env for s in scenario_suite(env_id)}
+        bad = [s for s in args.scenarios if s not in known]
+        if bad:
+            raise CLIError(f"--scenarios: unknown {bad[0]!r} for {', '.join(args.env)}; known: {', '.join(sorted(known))}")
+    if args.episodes < 1:
+        raise CLIError(f"--episodes must be >= 1, got {args.episodes}")
+    policies: dict[str, list[str]] | None = None
+    if args.policy is not None:
         policies = {e: [] for e in args.env}
         for item in args.policy:
             env_id, sep, path = item.partition("=")
+            if sep and env_id not in args.env:
+                check_env_id(env_id)
+            pol = check_policy(path if sep else item, env_id if sep else None)
             if not sep:
-                path, env_id = item, load_policy(item).env_id
-            if env_id is None:
-                raise SystemExit(f"{item}: the policy has no env id; pass ENV=ZIP")
+                path, env_id = item, pol.env_id
+                if env_id is None:
+                    raise CLIError(f"--policy {item}: the policy has no env id; pass ENV=ZIP")
+                if env_id not in args.env:
+                    raise CLIError(f"--policy {item} was trained on {env_id}, which is not in --env {' '.join(args.env)}")
+                check_policy(path, env_id)
             policies.setdefault(env_id, []).append(path)
     res = evaluate(args.env, policies, pid=not args.no_pid, episodes=args.episodes, seed=args.seed,
                    scenarios=args.scenarios, steps=args.steps, out=args.out, plots=not args.no_plots,
-                   env_kwargs=json.loads(args.env_kwargs) if args.env_kwargs else None)
+                   env_kwargs=env_kwargs or None)
     for f in res["files"]:
         print(f"wrote {f}")
     return res
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """The CLI (see the module docstring); a user error is one line on stderr and exit status 2."""
+    from sixdof.baselines.train import run_cli
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    return run_cli("python -m sixdof.baselines.evaluate", lambda: _main(argv))
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ Usage::
 
     python -m sixdof.baselines.train --algo ppo --env QuadHover-v0 --timesteps 1000000 --seed 0 \\
         [--hyperparams learning_rate:3e-4 n_steps:256 "policy_kwargs:{net_arch: [64, 64]}"] \\
-        [--env-kwargs wind_speed:2.0] [--log-dir runs] [--resume runs/ppo/QuadHover-v0_s0]
+        [--env-kwargs wind_speed=2.0 vehicle=iris] [--log-dir runs] [--resume runs/ppo/QuadHover-v0_s0]
 
 Hyperparameters come from ``baselines/hyperparams/<algo>.yaml``, keyed by env id (``default`` is the
 fallback), then the ``--hyperparams key:value`` overrides (values parsed as YAML). Besides the SB3
@@ -22,6 +22,13 @@ TensorBoard logs (``tb/``), checkpoints with VecNormalize statistics and the rep
 ``best_policy.zip`` (best evaluation): SB3 zips with the observation-normalisation statistics and the
 run's metadata embedded as ``sixdof_meta.json`` (:func:`load_policy` reads them).
 
+The run directory also gets ``run.json`` and ``README.txt``: the policy to load (``best_policy.zip`` when
+evaluations ran, else ``policy.zip``) and the exact ``evaluate`` / ``enjoy`` commands for it, which the CLI
+prints at the end. ``--timesteps`` is rounded up to whole rollouts (PPO: n_steps x n_envs; SAC/TD3:
+train_freq x n_envs), and the CLI prints the count it will run and why. ``--env-kwargs`` takes
+``KEY=VALUE`` pairs (:func:`parse_env_kwargs`, the same syntax as ``evaluate`` and ``enjoy``). A user
+error (unknown env id, env kwarg or hyperparameter, a bad value) is one line on stderr and exit status 2.
+
 ``--resume PATH`` (a run directory, a checkpoint zip or a model zip) continues a run up to
 ``--timesteps`` in total, restoring the VecNormalize statistics and, for SAC/TD3, the replay buffer.
 ``--measure-vec-env`` times raw env stepping for native / dummy / subproc vectorisation instead.
@@ -32,7 +39,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import re
 import shlex
 import sys
@@ -60,6 +66,17 @@ __all__ = [
     "load_policy",
     "residual_vec_env",
     "measure_vec_env_throughput",
+    "planned_timesteps",
+    "write_run_readme",
+    "parse_env_kwargs",
+    "parse_cli_value",
+    "check_env_id",
+    "check_env_kwargs",
+    "env_kwarg_names",
+    "CLIError",
+    "OneLineParser",
+    "run_cli",
+    "ENV_KWARGS_HELP",
     "main",
 ]
 
@@ -153,6 +170,207 @@ def _policy_kwargs(value: Any) -> dict[str, Any]:
     if isinstance(kw.get("activation_fn"), str):
         kw["activation_fn"] = acts[kw["activation_fn"].lower()]
     return kw
+
+
+# --------------------------------------------------------------------------------------------------
+# Command-line helpers shared by train / evaluate / enjoy
+# --------------------------------------------------------------------------------------------------
+
+#: the ``--env-kwargs`` syntax, for the --help texts of train / evaluate / enjoy
+ENV_KWARGS_HELP = ("env constructor kwargs as KEY=VALUE pairs (KEY:VALUE also accepted), VALUE read as JSON, else a "
+                   "Python literal, else YAML flow ({vehicle.mass: 0.2}), else a plain string; or one JSON object. "
+                   "params=PATH loads calibrated parameters (sixdof.identify.load). "
+                   "E.g. --env-kwargs vehicle=iris wind_speed=2.0 'randomize={vehicle.mass: 0.2}'")
+# gymnasium.make / make_vec arguments that are not the env's own
+_GYM_KWARGS = ("max_episode_steps", "disable_env_checker", "autoreset", "apply_api_compatibility", "num_envs",
+               "vectorization_mode", "vector_kwargs", "wrappers", "autoreset_mode")
+
+
+class CLIError(Exception):
+    """A user error on the command line: the CLIs print ``prog: error: <message>`` (one line) and exit 2."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr (``prog: error: ... (see --help)``), exit status 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {_one_line(message)} (see --help)\n")
+
+
+def _one_line(text: Any) -> str:
+    return " ".join(str(text).split())
+
+
+def run_cli(prog: str, fn: Callable[[], Any]) -> Any:
+    """Run ``fn()``; a :class:`CLIError` becomes one line ``prog: error: ...`` on stderr and ``SystemExit(2)``."""
+    try:
+        return fn()
+    except CLIError as exc:
+        sys.stderr.write(f"{prog}: error: {_one_line(exc)}\n")
+        sys.stderr.flush()
+        raise SystemExit(2) from None
+
+
+def parse_cli_value(text: str) -> Any:
+    """A command-line value: JSON, else a Python literal, else YAML flow (``{a.b: 0.2}``), else the plain string."""
+    import ast
+
+    text = text.strip()
+    if not text:
+        raise ValueError("empty value")
+    try:
+        return json.loads(text)
+    except ValueError:
+        pass
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+        pass
+    if text[0] in "{[":
+        try:
+            return yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ValueError(f"cannot parse {text!r}: {_one_line(exc)}") from None
+    return text
+
+
+def parse_env_kwargs(items: Sequence[str] | str | None) -> dict[str, Any]:
+    """``--env-kwargs`` (train, evaluate and enjoy): ``["vehicle=iris", "wind_speed=2"]`` -> ``{"vehicle": "iris",
+    "wind_speed": 2}`` (see :data:`ENV_KWARGS_HELP`); an item that is a JSON object is merged as a whole.
+    ``params=PATH`` (a string) is loaded with :func:`sixdof.identify.load`. Raises :class:`CLIError`."""
+    if isinstance(items, str):
+        items = [items]
+    out: dict[str, Any] = {}
+    for item in items or ():
+        text = item.strip()
+        if text.startswith("{"):
+            try:
+                obj = json.loads(text)
+            except ValueError as exc:
+                raise CLIError(f"--env-kwargs {item!r}: not a JSON object ({exc})") from None
+            if not isinstance(obj, dict):
+                raise CLIError(f"--env-kwargs {item!r}: not a JSON object")
+            out.update(obj)
+            continue
+        m = re.fullmatch(r"([A-Za-z_]\w*)\s*[=:](.*)", text, flags=re.S)
+        if not m:
+            raise CLIError(f"--env-kwargs {item!r}: expected KEY=VALUE (e.g. wind_speed=2.0 or vehicle=iris)")
+        key, value = m.group(1), m.group(2)
+        try:
+            out[key] = parse_cli_value(value)
+        except ValueError as exc:
+            raise CLIError(f"--env-kwargs {key}: {exc}") from None
+    if isinstance(out.get("params"), (str, Path)):
+        path = out["params"]
+        try:
+            from sixdof.identify import load as load_calibrated
+
+            out["params"] = load_calibrated(path)
+        except (OSError, ValueError, KeyError) as exc:
+            raise CLIError(f"--env-kwargs params={path}: {exc}") from None
+    return out
+
+
+def known_env_ids() -> tuple[str, ...]:
+    from sixdof.envs.registration import ENV_IDS
+
+    return ENV_IDS
+
+
+def check_env_id(env_id: str, sixdof_only: bool = True) -> str:
+    """``env_id`` if it is a sixdof id (or, with ``sixdof_only=False``, any registered gymnasium id), else
+    :class:`CLIError` naming the known ids."""
+    ids = known_env_ids()
+    if env_id in ids or (not sixdof_only and env_id in gym.registry):
+        return env_id
+    import difflib
+
+    close = difflib.get_close_matches(env_id, ids, n=1)
+    hint = f" (did you mean {close[0]}?)" if close else ""
+    raise CLIError(f"unknown env id {env_id!r}{hint}; known ids: {', '.join(ids)}")
+
+
+def env_kwarg_names(env_id: str) -> list[str]:
+    """The keyword arguments ``gymnasium.make(env_id, ...)`` accepts: the env's own (params, randomize, backend,
+    ...), its task's constructor arguments and the task-parameter fields (overrides), sorted."""
+    import dataclasses as dc
+    import inspect
+
+    env = gym.make(env_id, backend="numpy")
+    try:
+        u = env.unwrapped
+        names: set[str] = set()
+        for cls in (type(u), type(getattr(u, "task", None))):
+            for name, prm in inspect.signature(cls).parameters.items():
+                if name != "self" and prm.kind not in (prm.VAR_KEYWORD, prm.VAR_POSITIONAL):
+                    names.add(name)
+        params = getattr(u, "params", None)
+        if params is not None and dc.is_dataclass(params):
+            names |= {f.name for f in dc.fields(params)}
+    finally:
+        env.close()
+    names.discard("mode")  # fixed by the id
+    return sorted(names)
+
+
+def check_env_kwargs(env_id: str, env_kwargs: Mapping[str, Any] | None, label: str = "--env-kwargs",
+                     exclude: Sequence[str] = ()) -> dict[str, Any]:
+    """Build (numpy backend) and reset ``env_id`` with ``env_kwargs``; an unknown key (or one in ``exclude``: set
+    by the command itself) or a value the env rejects raises :class:`CLIError` naming it (and the accepted
+    keys). Returns the kwargs."""
+    import difflib
+
+    kw = dict(env_kwargs or {})
+    if not kw:
+        return kw
+    names = [n for n in env_kwarg_names(env_id) if n not in exclude]
+    unknown = [k for k in kw if k not in names or k in _GYM_KWARGS]
+    if unknown:
+        k = unknown[0]
+        close = difflib.get_close_matches(k, names, n=1)
+        hint = f" (did you mean {close[0]}?)" if close else ""
+        raise CLIError(f"{label}: unknown key {k!r} for {env_id}{hint}; accepted keys: {', '.join(names)}")
+
+    def build(kwargs: Mapping[str, Any]) -> None:
+        kwargs = dict(kwargs)
+        kwargs.setdefault("backend", "numpy")
+        env = gym.make(env_id, **kwargs)
+        try:
+            env.reset(seed=0)
+        finally:
+            env.close()
+
+    errors = (TypeError, ValueError, KeyError, AttributeError, IndexError)
+    try:
+        build(kw)
+    except errors as exc:
+        for k, v in kw.items():  # name the culprit
+            try:
+                build({k: v})
+            except errors as one:
+                raise CLIError(f"{label}: bad value {k}={v!r} for {env_id}: {_one_line(one)}") from None
+        raise CLIError(f"{label}: {env_id} rejects {kw!r}: {_one_line(exc)}") from None
+    return kw
+
+
+def planned_timesteps(algo: str, hp: Mapping[str, Any], total: int, done: int = 0) -> tuple[int, str | None]:
+    """The timesteps SB3's ``learn`` will actually run to reach ``total`` from ``done`` (it stops after whole
+    PPO rollouts of n_steps x n_envs steps, or whole SAC/TD3 collection rounds of train_freq x n_envs steps),
+    and the rounding unit in words (None when the count is exact or cannot be predicted)."""
+    n_envs = int(hp.get("n_envs", 1))
+    remaining = max(int(total) - int(done), 0)
+    if algo == "ppo":
+        n_steps = int(hp.get("n_steps", 2048))
+        unit, words = n_steps * n_envs, f"whole rollouts of n_steps x n_envs = {n_steps} x {n_envs} = {n_steps * n_envs}"
+    else:
+        tf = hp.get("train_freq", 1)
+        freq, kind = (tf, "step") if isinstance(tf, (int, float)) else (tf[0], str(tf[1]))
+        if not kind.startswith("step"):
+            return int(total), "whole episodes (train_freq in episodes)"
+        unit = int(freq) * n_envs
+        words = f"whole collection rounds of train_freq x n_envs = {int(freq)} x {n_envs} = {unit}"
+    planned = int(done) + -(-remaining // unit) * unit
+    return planned, (words if planned != int(total) else None)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -342,6 +560,9 @@ class TrainResult:
     best_policy_path: Path | None  # best evaluated self-contained policy (None without evaluations)
     timesteps: int  # total timesteps of the model (including a resumed part)
     wall_time_s: float  # wall time of this call's learn()
+    requested_timesteps: int = 0  # --timesteps (or the YAML n_timesteps) before rounding to whole rollouts
+    load_path: Path | None = None  # the policy to load (best_policy.zip if evaluated, else policy.zip)
+    evaluate_command: str = ""  # the command that benchmarks load_path against the PID
 
 
 def _find_resume(resume: str | Path) -> tuple[Path, Path | None, Path | None, Path]:
@@ -396,13 +617,18 @@ def train(
     device: str = "cpu",
     command: str | None = None,
     max_wall_time: float | None = None,
+    env_kwargs_cli: Sequence[str] | None = None,
 ) -> TrainResult:
     """Train (or resume) ``algo`` on ``env_id``; see the module docstring for the files written.
 
     ``hyperparams`` are overrides on top of the YAML entry; ``env_kwargs`` are merged into its
     ``env_kwargs``; ``timesteps`` (total, including a resumed part) defaults to the YAML ``n_timesteps``.
     ``eval_freq`` / ``save_freq`` count env steps over all sub-envs (0 disables). ``max_wall_time`` [s]
-    stops learning early (the outputs are written as after a normal end).
+    stops learning early (the outputs are written as after a normal end). SB3 stops after whole rollouts, so
+    the run may exceed ``timesteps``: the planned count and the rounding are printed
+    (:func:`planned_timesteps`) and recorded in ``summary.json``. At the end the run directory gets ``run.json``
+    and ``README.txt`` naming the policy to load and the evaluate / enjoy commands for it (``env_kwargs_cli``:
+    the command-line spelling of ``env_kwargs`` for those commands).
     """
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
     from stable_baselines3.common.noise import NormalActionNoise
@@ -474,6 +700,15 @@ def train(
                     device=device, **kwargs)
         done = 0
     remaining = max(total - done, 0)
+    planned, rounding = planned_timesteps(algo, hp, total, done)
+    src = "--timesteps" if timesteps is not None else "n_timesteps (YAML)"
+    if remaining <= 0:
+        print(f"training 0 steps: the model already has {done} >= {src} {total}", flush=True)
+    elif rounding is not None:
+        print(f"training {planned - done} steps: {src} {total}" + (f" (from {done})" if done else "")
+              + f" rounded up to {rounding}", flush=True)
+    else:
+        print(f"training {planned - done} steps" + (f" ({done} -> {planned})" if done else ""), flush=True)
 
     # settings as used (for the record)
     config = {"algo": algo, "env_id": env_id, "seed": seed, "timesteps": total, "hyperparams": hp,
@@ -530,13 +765,66 @@ def train(
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {"segments": []}
     summary["segments"].append({"from_timesteps": done, "to_timesteps": steps, "wall_time_s": wall,
                                 "stopped_by_wall_clock": bool(max_wall_time is not None and wall >= max_wall_time)})
+    summary["segments"][-1].update(requested_timesteps=total, planned_timesteps=planned, rounding=rounding)
     summary.update(algo=algo, env_id=env_id, seed=seed, timesteps=steps, n_envs=n_envs, vec_env=vec_kind,
                    wall_time_s=sum(s["wall_time_s"] for s in summary["segments"]), command=command)
     summary_path.write_text(json.dumps(summary, indent=1))
     venv.close()
     if eval_env is not None:
         eval_env.close()
-    return TrainResult(run, model_path, policy_path, best if best.exists() else None, steps, wall)
+    best_path = best if best.exists() else None
+    load_path, eval_cmd = write_run_readme(run, env_id, algo, seed, steps, policy_path, best_path, command,
+                                           env_kwargs_cli if env_kwargs_cli is not None else _kwargs_cli(env_kwargs))
+    return TrainResult(run, model_path, policy_path, best_path, steps, wall, total, load_path, eval_cmd)
+
+
+def _kwargs_cli(env_kwargs: Mapping[str, Any] | None) -> list[str]:
+    """``{"vehicle": "iris"}`` -> ``["vehicle=iris"]`` (JSON values; plain strings bare)."""
+    out = []
+    for k, v in (env_kwargs or {}).items():
+        out.append(f"{k}={v}" if isinstance(v, str) else f"{k}={json.dumps(v, default=str)}")
+    return out
+
+
+def write_run_readme(run: Path, env_id: str, algo: str, seed: int, timesteps: int, policy: Path, best: Path | None,
+                     command: str | None, env_kwargs_cli: Sequence[str] = ()) -> tuple[Path, str]:
+    """Write ``run.json`` and ``README.txt`` into ``run``: which file to load and the commands that use it.
+    Returns (the policy to load, the evaluate command)."""
+    load = best if best is not None else policy
+    q = shlex.quote
+    env_kwargs_cli = [a for a in env_kwargs_cli if not re.match(r"\s*(backend|render_mode)\s*[=:]", a)]
+    kw = (" --env-kwargs " + " ".join(q(a) for a in env_kwargs_cli)) if env_kwargs_cli else ""
+    evaluate_cmd = f"python -m sixdof.baselines.evaluate --env {q(env_id)} --policy {q(str(load))}{kw}"
+    enjoy_cmd = (f"python -m sixdof.baselines.enjoy --env {q(env_id)} --policy {q(str(load))}{kw} "
+                 f"--out {q(str(run / 'policy.gif'))}")
+    info = {
+        "env_id": env_id, "algo": algo, "seed": seed, "timesteps": timesteps,
+        "load": load.name, "policy": policy.name, "best_policy": best.name if best is not None else None,
+        "model": "model.zip", "evaluate_command": evaluate_cmd, "enjoy_command": enjoy_cmd, "train_command": command,
+    }
+    (run / "run.json").write_text(json.dumps(info, indent=1) + "\n")
+    which = ("best_policy.zip (the best evaluation during training; policy.zip is the final one)" if best is not None
+             else "policy.zip (the final policy; no evaluation ran, so there is no best_policy.zip)")
+    lines = [
+        f"{algo.upper()} on {env_id}, seed {seed}, {timesteps} timesteps.",
+        "",
+        f"Load: {which}.",
+        "Both are self-contained SB3 zips with the observation normalisation embedded:",
+        "    from sixdof.baselines.train import load_policy",
+        f"    policy = load_policy({str(load)!r}); action = policy.act(obs)",
+        "(model.zip is the bare SB3 model; it needs vecnormalize.pkl and is for --resume.)",
+        "",
+        "Benchmark it against the PID:",
+        f"    {evaluate_cmd}",
+        "Watch it (GIF):",
+        f"    {enjoy_cmd}",
+        "",
+        "Made by:",
+        f"    {command or '(the Python API: sixdof.baselines.train.train)'}",
+        "",
+    ]
+    (run / "README.txt").write_text("\n".join(lines))
+    return load, evaluate_cmd
 
 
 # --------------------------------------------------------------------------------------------------
@@ -545,15 +833,18 @@ def train(
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m sixdof.baselines.train", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog="python -m sixdof.baselines.train", description=__doc__.split("\n\n")[0],
+                      formatter_class=argparse.RawDescriptionHelpFormatter,
+                      epilog="env ids: " + ", ".join(known_env_ids()))
     p.add_argument("--algo", choices=ALGOS, default="ppo")
     p.add_argument("--env", default="QuadHover-v0", help="env id (default QuadHover-v0)")
-    p.add_argument("--timesteps", "-n", type=float, default=None, help="total timesteps (default: YAML n_timesteps)")
+    p.add_argument("--timesteps", "-n", type=float, default=None,
+                   help="total timesteps (default: YAML n_timesteps); SB3 runs whole rollouts, so it is rounded up "
+                        "to a multiple of n_steps x n_envs (PPO) / train_freq x n_envs (SAC, TD3), and says so")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--hyperparams", "-params", nargs="*", default=[], metavar="KEY:VALUE",
                    help="overrides of the YAML entry, e.g. learning_rate:3e-4 n_steps:256 vec_env:dummy")
-    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE", help="extra env kwargs, e.g. wind_speed:2.0")
+    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE", help=ENV_KWARGS_HELP)
     p.add_argument("--log-dir", "-f", default="runs", help="root of the run directories (default runs/)")
     p.add_argument("--run-dir", default=None, help="exact run directory (default <log-dir>/<algo>/<env>_s<seed>[_k])")
     p.add_argument("--resume", default=None, metavar="PATH", help="run directory, checkpoint zip or model zip to continue")
@@ -574,35 +865,75 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: Sequence[str] | None = None) -> TrainResult | dict[str, float]:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    args = _parser().parse_args(argv)
-    if args.threads:
-        import torch
+def _check_hyperparams(algo: str, overrides: Mapping[str, Any]) -> None:
+    """Unknown ``--hyperparams`` keys (neither special nor an argument of the SB3 class) -> :class:`CLIError`."""
+    import difflib
+    import inspect
 
-        torch.set_num_threads(args.threads)
-    env_kwargs = parse_overrides(args.env_kwargs)
+    sig = inspect.signature(_algo_class(algo).__init__).parameters
+    set_by_train = ("self", "env", "kwargs", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
+    accepted = sorted(set(_SPECIAL) | {k for k in sig if k not in set_by_train})
+    for k in overrides:
+        if k not in accepted:
+            close = difflib.get_close_matches(k, accepted, n=1)
+            hint = f" (did you mean {close[0]}?)" if close else ""
+            raise CLIError(f"--hyperparams: unknown key {k!r} for {algo}{hint}; accepted keys: {', '.join(accepted)}")
+
+
+def _main(argv: list[str]) -> TrainResult | dict[str, float]:
+    args = _parser().parse_args(argv)
+    check_env_id(args.env, sixdof_only=False)
+    env_kwargs = parse_env_kwargs(args.env_kwargs)
+    check_env_kwargs(args.env, env_kwargs, exclude=("render_mode",))
     if args.measure_vec_env:
         res = measure_vec_env_throughput(args.env, args.n_envs, seconds=args.seconds, env_kwargs=env_kwargs, seed=args.seed)
         for kind, sps in res.items():
             print(f"{args.env} n_envs={args.n_envs} {kind:8s} {sps:10.0f} env steps/s")
         return res
+    try:
+        overrides = parse_overrides(args.hyperparams)
+        hp = load_hyperparams(args.algo, args.env, overrides)
+    except ValueError as exc:
+        raise CLIError(f"--hyperparams: {exc}") from None
+    _check_hyperparams(args.algo, overrides)
+    if "backend" in env_kwargs and hp.get("vec_env", "native") == "native":
+        raise CLIError("--env-kwargs backend: the native vector env (vec_env: native) runs on JAX only; "
+                       "use --hyperparams vec_env:dummy for another backend")
+    yaml_kwargs = {k: v for k, v in (hp.get("env_kwargs") or {}).items() if k not in env_kwargs}
+    if yaml_kwargs:  # the YAML entry's env_kwargs, with the command line's on top
+        check_env_kwargs(args.env, {**yaml_kwargs, **env_kwargs}, label=f"env_kwargs of the {args.algo} YAML entry")
+    if args.timesteps is not None and (args.timesteps < 0 or args.timesteps != int(args.timesteps)):
+        raise CLIError(f"--timesteps must be a non-negative whole number, got {args.timesteps:g}")
+    if args.resume is not None and not Path(args.resume).exists():
+        raise CLIError(f"--resume: {args.resume} does not exist")
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     command = "python -m sixdof.baselines.train " + " ".join(shlex.quote(a) for a in argv)
     result = train(args.algo, args.env, timesteps=None if args.timesteps is None else int(args.timesteps),
-                   seed=args.seed, hyperparams=parse_overrides(args.hyperparams), env_kwargs=env_kwargs,
+                   seed=args.seed, hyperparams=overrides, env_kwargs=env_kwargs,
                    log_dir=args.log_dir, run_dir=args.run_dir, resume=args.resume, eval_freq=args.eval_freq,
                    n_eval_episodes=args.eval_episodes, save_freq=args.save_freq,
                    progress_bar=not args.no_progress_bar, tensorboard=not args.no_tensorboard, verbose=args.verbose,
-                   command=command, max_wall_time=args.max_wall_time)
+                   command=command, max_wall_time=args.max_wall_time, env_kwargs_cli=args.env_kwargs)
     if args.export:
         import shutil
 
-        src = result.best_policy_path or result.policy_path
+        src = result.load_path or result.best_policy_path or result.policy_path
         Path(args.export).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(src, args.export)
         print(f"exported {src} -> {args.export}")
     print(f"run: {result.run_dir}  timesteps: {result.timesteps}  wall time: {result.wall_time_s:.1f} s")
+    print(f"load: {result.load_path}  (see {result.run_dir / 'README.txt'})")
+    print(f"evaluate: {result.evaluate_command}")
     return result
+
+
+def main(argv: Sequence[str] | None = None) -> TrainResult | dict[str, float]:
+    """The CLI (see the module docstring); a user error is one line on stderr and exit status 2."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    return run_cli("python -m sixdof.baselines.train", lambda: _main(argv))
 
 
 if __name__ == "__main__":

@@ -32,7 +32,6 @@ Rerun it for other vehicle parameters with env kwargs, e.g.
 
 from __future__ import annotations
 
-import argparse
 import datetime as _dt
 import json
 import math
@@ -84,8 +83,8 @@ def rollout(env: Any, agent: Any, seed: int, steps: int | None = None) -> dict[s
         obs, r, term, trunc, info = env.step(a)
         rec["action"].append(a)
         rec["reward"].append(r)
-        for k, v in info.items():
-            if np.ndim(v) == 0 and not isinstance(v, (bool, np.bool_)):
+        for k, v in info.items():  # scalar info values, flags (np.bool_) as 0/1
+            if np.ndim(v) == 0 and isinstance(v, (int, float, bool, np.number, np.bool_)):
                 rec.setdefault(k, []).append(float(v))
         if term or trunc:
             break
@@ -295,22 +294,34 @@ def _versions() -> dict[str, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sixdof.baselines.tuning", description=__doc__.split("\n")[0])
+    """The CLI; a user error (unknown env id, bad env kwargs) is one line on stderr and exit status 2."""
+    from sixdof.baselines.train import run_cli
+
+    return run_cli("python -m sixdof.baselines.tuning", lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
+    from sixdof.baselines.train import ENV_KWARGS_HELP, CLIError, OneLineParser, check_env_kwargs, parse_env_kwargs
+
+    ap = OneLineParser(prog="python -m sixdof.baselines.tuning", description=__doc__.split("\n")[0])
     ap.add_argument("--env", required=True, help="env id, e.g. QuadHover-v0")
     ap.add_argument("--seed", type=int, default=0, help="episode seeds are 1000 seed + i")
     ap.add_argument("--episodes", type=int, default=8, help="seeded episodes per cost evaluation")
     ap.add_argument("--iters", type=int, default=60, help="maximum cost evaluations (Nelder-Mead maxfev)")
     ap.add_argument("--steps", type=int, default=None, help="steps per episode (default: the env's limit)")
-    ap.add_argument("--kwargs", type=json.loads, default={}, help="env kwargs as JSON, e.g. '{\"vehicle\": \"iris\"}'")
+    ap.add_argument("--kwargs", default=None, help="env kwargs as one JSON object, e.g. '{\"vehicle\": \"iris\"}'")
+    ap.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE", help=ENV_KWARGS_HELP)
     ap.add_argument("--groups", nargs="*", default=None, help="subset of the agent's SCALE_GROUPS to tune")
     ap.add_argument("--out", required=True, help="output JSON path")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     if a.env not in TASKS:
-        ap.error(f"--env must be one of {sorted(TASKS)}")
+        raise CLIError(f"unknown env id {a.env!r}; known ids: {', '.join(TASKS)}")
+    env_kwargs = parse_env_kwargs(([a.kwargs] if a.kwargs else []) + list(a.env_kwargs))
+    check_env_kwargs(a.env, env_kwargs, exclude=("backend", "render_mode"))
     command = "python -m sixdof.baselines.tuning " + " ".join(
         shlex.quote(x) for x in (argv if argv is not None else sys.argv[1:]))
-    result = tune(a.env, a.seed, a.episodes, a.iters, a.steps, a.kwargs, a.groups, verbose=not a.quiet,
+    result = tune(a.env, a.seed, a.episodes, a.iters, a.steps, env_kwargs, a.groups, verbose=not a.quiet,
                   command=command)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)

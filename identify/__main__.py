@@ -12,7 +12,25 @@ Writes ``DIR/calibrated.json`` (load it with ``sixdof.identify.load``), ``DIR/ca
 and per diagnosed log ``DIR/<log name>/report.{json,md}`` with figures; with exactly one diagnosed log
 ``DIR/report.json`` is that log's report, with several it is a summary of all. Progress goes to stderr.
 Exit status: 0 on success; 2 when an input is unusable (one line per unusable file on stderr, the usable
-ones are still processed), when no baseline log is usable, or on bad arguments.
+ones are still processed), when no baseline log is usable, or on bad arguments; 3 when the calibration fails
+the goodness-of-fit gate (unless ``--force``).
+
+Goodness-of-fit gate: after calibrating, every channel's held-out NRMSE (report.json ``error_after``; RMSE
+over the std of the measured channel, so 1 is no better than predicting the mean) must be at most
+``--max-nrmse`` (default per vehicle, :data:`sixdof.identify.report.MAX_NRMSE`: 1.25 for the quads, whose
+real calibrations (CrazyPAD E9, PX4) leave at most 1.15 in the thrust-pattern channels that carry little
+explainable variance, against 1.33 for a log whose motor commands do not belong to its motion; 1.5 marine).
+Otherwise "model cannot explain the baseline: <worst channels>; <residual evidence>" goes to stderr and the
+top of calibration/report.md, the calibration is written to calibration/calibrated_rejected.json instead of
+calibrated.json, no log is diagnosed (they are listed as not diagnosed) and the exit status is 3;
+``--force`` diagnoses anyway (the message stays in every report).
+
+An effect whose fitted parameter sits at one of its bounds is not a finding: the loop rejects it
+(:class:`sixdof.identify.loop.LoopConfig` ``reject_at_bound``) and says so on stderr and in report.md
+("<effect>: <param> at its bound <value>; not reported as a finding").
+
+The last lines for each diagnosed log (and the top of its report.md) are a plain verdict built from the
+report (:func:`sixdof.identify.report.verdict`) with its caveats.
 
 Vehicles: ``crazyflie`` (CrazyPAD / Bitcraze uSD motor logs), ``px4`` (ULog multirotor), ``quad`` (full-state
 quadcopter logs, Crazyflie 2.x nominal, CSV/Parquet with the columns of
@@ -36,6 +54,12 @@ from pathlib import Path
 from typing import Any
 
 VEHICLES = ("crazyflie", "px4", "quad", "auv", "rov")
+USAGE = ("python -m sixdof.identify --vehicle {crazyflie,px4,quad,auv,rov} --out DIR\n"
+         "       (--baseline LOG [LOG ...] | --calibration FILE) [--] [LOG_TO_DIAGNOSE ...]\n"
+         "       [--max-nrmse X] [--force] [--loo] [--max-effects N] [--folds K] [--min-improvement F]\n"
+         "       [--no-plots] [--quiet] [--verbose]")
+#: goodness-of-fit gate defaults (see sixdof.identify.report.MAX_NRMSE)
+from sixdof.identify.report import MAX_NRMSE  # noqa: E402
 _LOG_EXT = (".bin", ".ulg", ".ulog", ".csv", ".parquet")
 
 
@@ -101,7 +125,7 @@ def split_logs(argv: list[str]) -> tuple[list[str], list[str], list[str]]:
         if a.startswith("-"):
             rest.append(a)
             if "=" not in a and i + 1 < len(argv) and a in ("--vehicle", "--out", "--calibration", "--max-effects",
-                                                            "--folds", "--min-improvement"):
+                                                            "--folds", "--min-improvement", "--max-nrmse"):
                 rest.append(argv[i + 1])
                 i += 2
                 continue
@@ -148,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"{exc}\n")
         return 2
     ap = argparse.ArgumentParser(prog="python -m sixdof.identify", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+                                 usage=USAGE, formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     ap.add_argument("--vehicle", required=True, choices=VEHICLES)
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--calibration", help="use this calibrated.json instead of calibrating on --baseline")
@@ -158,6 +182,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--loo", action="store_true",
                     help="also diagnose each baseline log against a calibration on the other baseline logs "
                          "(controls: what the loop reports on known-good flights); written to DIR/controls/")
+    ap.add_argument("--max-nrmse", type=float, default=None,
+                    help="goodness-of-fit gate: largest held-out NRMSE any channel of the baseline calibration may "
+                         "keep (default per vehicle: " + ", ".join(f"{k} {v:g}" for k, v in MAX_NRMSE.items()) + ")")
+    ap.add_argument("--force", action="store_true",
+                    help="diagnose even when the calibration fails the goodness-of-fit gate")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--verbose", action="store_true", help="also print the candidate tables")
@@ -169,10 +198,12 @@ def main(argv: list[str] | None = None) -> int:
     from sixdof.identify.calibrated import calibrate, diagnose, load_calibration, save_calibration
     from sixdof.identify.calibrated import make_model
     from sixdof.identify.loop import LoopConfig
-    from sixdof.identify.report import build_report, write_report
+    from sixdof.identify.report import build_report, goodness_of_fit, verdict, write_report
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    max_nrmse = args.max_nrmse if args.max_nrmse is not None else MAX_NRMSE[args.vehicle]
+    gate: dict[str, Any] | None = None
     cfg = LoopConfig(folds=args.folds, max_effects=args.max_effects, min_improvement=args.min_improvement,
                      progress=(prog if args.verbose else None))
     unusable: list[dict[str, str]] = []
@@ -215,16 +246,42 @@ def main(argv: list[str] | None = None) -> int:
         prog(f"calibrating on {len(parts)} baseline log(s), {sum(p.duration for p in parts):.1f} s airborne")
         t0 = time.perf_counter()
         cal, res = calibrate(model, parts, cfg)
-        cal_path = save_calibration(cal, out / "calibrated.json")
-        cal.source = str(cal_path)
         rep = build_report(res, vehicle=args.vehicle, role="calibration",
                            unusable=[u for u in unusable if u["role"] == "baseline"],
                            runtime_s=time.perf_counter() - t0)
+        gate = goodness_of_fit(rep, max_nrmse)
+        gate["forced"] = bool(args.force) and not gate["passed"]
+        rep["gate"] = gate
+        gate_failed = not gate["passed"]
+        cal_path = save_calibration(cal, out / ("calibration/calibrated_rejected.json" if gate_failed and not args.force
+                                                else "calibrated.json"))
+        cal.source = str(cal_path)
         rep["calibration"] = json.loads(cal_path.read_text())
+        if gate_failed and not args.force:
+            rep["not_diagnosed"] = list(diagnose_logs)
+        for line in rep["at_bound_notes"]:
+            sys.stderr.write(f"{line}\n")
         write_report(rep, out / "calibration", res, plots=not args.no_plots)
         prog(f"calibration: {', '.join(cal.effect_keys) or 'no effects added'}; held-out NRMSE "
              f"{rep['error_before']['overall']['nrmse_mean']:.3g} -> {rep['error_after']['overall']['nrmse_mean']:.3g} "
              f"({time.perf_counter() - t0:.1f} s); wrote {cal_path}")
+        if gate_failed:
+            sys.stderr.write(f"{gate['message']}\n")
+            if not args.force:
+                for path in diagnose_logs:
+                    sys.stderr.write(f"not diagnosed: {path} (the calibration failed the goodness-of-fit gate)\n")
+                summary = {"schema": "sixdof.identify.summary/1", "vehicle": args.vehicle, "calibration": None,
+                           "rejected_calibration": str(cal_path), "gate": gate,
+                           "baseline": cal.baseline.get("files", []), "calibration_effects": cal.effect_keys,
+                           "logs": [{"file": p_, "status": "not diagnosed",
+                                     "reason": "the calibration failed the goodness-of-fit gate"}
+                                    for p_ in diagnose_logs],
+                           "unusable": unusable, "runtime_s": time.perf_counter() - t_all}
+                from sixdof.identify.calibrated import _jsonable
+
+                (out / "report.json").write_text(json.dumps(_jsonable(summary), indent=2))
+                sys.stderr.write("error: the calibration fails the goodness-of-fit gate (--force diagnoses anyway)\n")
+                return 3
         cal_model = model
         if args.loo and len(parts) >= 3:
             for k in range(len(parts)):
@@ -248,6 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     # ---- diagnosis
     summaries: list[dict[str, Any]] = []
     reports = []
+    verdict_lines: list[str] = []
     for k, path in enumerate(diagnose_logs, 1):
         prog(f"diagnose {k}/{len(diagnose_logs)}: {path}")
         t0 = time.perf_counter()
@@ -272,7 +330,10 @@ def main(argv: list[str] | None = None) -> int:
                 continue
         res = diagnose(cal, d, cfg, model=cal_model)
         dt = time.perf_counter() - t0
-        rep = build_report(res, vehicle=args.vehicle, role="diagnosis", calibration=cal, runtime_s=dt)
+        rep = build_report(res, vehicle=args.vehicle, role="diagnosis", calibration=cal, runtime_s=dt,
+                           extra={"gate": gate} if gate is not None and not gate["passed"] else None)
+        if gate is not None and not gate["passed"]:
+            rep["verdict"] = verdict(rep)
         sub = out / Path(path).stem if len(diagnose_logs) > 1 else out
         if len(diagnose_logs) > 1:
             stem = Path(path).stem
@@ -285,7 +346,12 @@ def main(argv: list[str] | None = None) -> int:
         prog(f"  -> {eff}; held-out NRMSE {rep['error_before']['overall']['nrmse_mean']:.3g} -> "
              f"{rep['error_after']['overall']['nrmse_mean']:.3g}; {rep['unexplained']['statement']} "
              f"({dt:.1f} s analysis, {dt_total:.1f} s with report and figures)")
+        for line in rep["at_bound_notes"]:
+            sys.stderr.write(f"{Path(path).name}: {line}\n")
+        verdict_lines.append(f"verdict for {Path(path).name}: {rep['verdict']['sentence']}")
+        verdict_lines += [f"  caveat: {c}" for c in rep["verdict"]["caveats"]]
         summaries.append({"file": path, "status": "ok", "report": str(sub / "report.json"), "effects": rep["effects"],
+                          "verdict": rep["verdict"],
                           "error_before": rep["error_before"]["overall"], "error_after": rep["error_after"]["overall"],
                           "unexplained": rep["unexplained"]["statement"],
                           "dominant_frequency_hz": rep["unexplained"]["dominant_frequency_hz"], "runtime_s": dt,
@@ -305,6 +371,8 @@ def main(argv: list[str] | None = None) -> int:
             {"schema": "sixdof.identify.summary/1", "vehicle": args.vehicle, "logs": summaries,
              "unusable": unusable}), indent=2))
     prog(f"done in {time.perf_counter() - t_all:.1f} s; reports in {out}")
+    for line in verdict_lines:  # the plain verdicts last, one per diagnosed log
+        sys.stderr.write(line + "\n")
     if unusable:
         sys.stderr.write(f"error: {len(unusable)} input log(s) unusable (see above)\n")
         return 2

@@ -16,7 +16,11 @@
    estimate correlated beyond ``max_correlation`` with an already free one (not separately identifiable),
    and a parameter change of at least ``min_change`` x its typical scale (a resolution floor: e.g. 1 ms of
    delay, 1 % of thrust, 0.2 mm of CoM offset), and, when diagnosing against a calibration with several
-   baseline flights, a change of at least ``spread_sigmas`` flight-to-flight standard deviations.
+   baseline flights, a change of at least ``spread_sigmas`` flight-to-flight standard deviations, and
+   (``reject_at_bound``, default) no fitted parameter at one of its bounds (within 1e-3 of the span): an
+   effect pinned to a bound absorbs some other mismatch and is not a finding; it stays in the candidate
+   table with ``rejected_because`` "<param> at its bound <value>" and the report lists it
+   (:func:`at_bound_rejections`).
    After each addition a backward step drops an earlier effect that is no longer needed.
 5. Refit, repeat; stop when nothing significant is left and state what remains unexplained (residual
    colour, periodic components with their frequency, remaining error).
@@ -39,7 +43,7 @@ from sixdof.identify.fit import FitResult, channel_sigma, fit, residuals, row_st
 from sixdof.identify.residuals import analyze_residuals, error_metrics
 
 __all__ = ["LoopConfig", "LoopResult", "run_loop", "make_folds", "cross_validate", "score_candidates",
-           "describe_unexplained"]
+           "describe_unexplained", "at_bound_rejections"]
 
 
 @dataclass
@@ -58,6 +62,7 @@ class LoopConfig:
     max_correlation: float = 0.97
     min_change: float = 0.1
     tie_tolerance: float = 0.01
+    reject_at_bound: bool = True  # a candidate whose fitted parameter sits at a bound is not a finding
     spread: dict[str, dict[str, float]] | None = None
     spread_sigmas: float = 3.0
     candidates: Sequence[str] | None = None
@@ -374,8 +379,10 @@ def run_loop(
             span = hi_b - lo_b
             at_bound = [q for q, v, a, b, s in zip(c.params, fr.theta[idx_c], lo_b, hi_b, span)
                         if min(v - a, b - v) <= 1e-3 * s]
+            bound_ok = not (cfg.reject_at_bound and at_bound)
+            bound_vals = {q: float(fr.values[q]) for q in at_bound}
             sig = (pooled >= cfg.min_improvement and wins >= cfg.min_fold_fraction and dbic < -cfg.bic_margin
-                   and collinear is None and beyond and rel_change >= cfg.min_change)
+                   and collinear is None and beyond and rel_change >= cfg.min_change and bound_ok)
             row = {"key": c.key, "name": c.name, "score": scores[c.key], "heldout_cost": float(cv["costs"].sum()),
                    "heldout_cost_current": float(cur["costs"].sum()), "improvement": pooled,
                    "fold_improvements": rel_f.tolist(), "fold_wins": wins, "delta_bic": dbic, "delta_aic": daic,
@@ -387,7 +394,10 @@ def run_loop(
                        (dbic < -cfg.bic_margin, "BIC does not improve"),
                        (collinear is None, f"collinear with {collinear}"),
                        (beyond, f"change within {cfg.spread_sigmas:g} sigma of the normal flight-to-flight spread"),
-                       (rel_change >= cfg.min_change, "parameter change below the resolution floor")) if not ok],
+                       (rel_change >= cfg.min_change, "parameter change below the resolution floor"),
+                       (bound_ok, "; ".join(f"{q} at its bound {v:.4g}" for q, v in bound_vals.items())))
+                       if not ok],
+                   "at_bound_values": bound_vals,
                    "params": {n: fr.values[n] for n in c.params}, "stderr": {n: fr.stderr[n] for n in c.params},
                    "_fit": fr, "_cv": cv, "_effect": c}
             table.append(row)
@@ -464,3 +474,18 @@ def effect_spread(model: GreyBoxModel, parts: Sequence[ModelData], theta: np.nda
                 vals.setdefault(p, []).append(fr.values[p] - float(theta[model.index([p])[0]]))
     return {p: {"std": float(np.std(v, ddof=1)), "mean": float(np.mean(v)), "n": len(v)} for p, v in vals.items()
             if len(v) >= 3}
+
+
+def at_bound_rejections(iterations: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Candidates that would have been added but for a fitted parameter at its bound: one record per
+    (iteration, candidate) whose only reason for rejection is the bound: {key, name, iteration, params
+    {param: value at the bound}, improvement}. Candidates rejected for other reasons as well are left out."""
+    out = []
+    for it in iterations:
+        for r in it.get("evaluated", []):
+            vals = r.get("at_bound_values") or {}
+            why = r.get("rejected_because") or []
+            if vals and len(why) == 1 and "at its bound" in why[0]:
+                out.append({"key": r["key"], "name": r["name"], "iteration": it["iteration"], "params": dict(vals),
+                            "improvement": r["improvement"]})
+    return out

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from sixdof.identify.marine_model import MarineModel
-from sixdof.identify.model_data import ModelData, UnusableDataError, guard_mask
+from sixdof.identify.model_data import ModelData, UnusableDataError, concat_data, guard_mask, runs
 
 __all__ = ["marine_data", "MARINE_STATE_COLUMNS", "marine_control_columns", "marine_log", "marine_log_data"]
 
@@ -77,11 +77,19 @@ def marine_log(X: np.ndarray, U: np.ndarray, dt: float, vehicle: str, *, source:
 
 
 def marine_log_data(log: Any, vehicle: str, *, rate: float | None = None, fc: float = 2.0,
-                    guard: float = 1.0) -> ModelData:
+                    guard: float = 1.0, frozen_s: float = 1.0, min_duration: float = 5.0,
+                    max_bad_fraction: float = 0.5) -> ModelData:
     """:class:`ModelData` of :class:`MarineModel` from a marine log (:func:`marine_log` schema, e.g. a CSV in
     the project schema): states resampled linearly and controls held (zero-order) onto a uniform grid at
     ``rate`` [Hz] (default: the log's own rate), units converted to SI. Raises :class:`UnusableDataError`
-    naming every missing column, or when the grid has gaps or fewer than 50 samples."""
+    naming every missing column, or fewer than 50 samples.
+
+    Bad data are cut (the pieces become segments; ``meta["bad_data"]`` and a warning say how much and why):
+    time gaps of the log (grid points inside a gap wider than 5x the median sample interval of a signal), non-finite
+    states or controls (a DVL dropout logged as NaN), and a frozen DVL: body velocity (u, v, w) repeated
+    exactly for longer than ``frozen_s`` [s]. Pieces shorter than ``min_duration`` [s] (and 50 samples) are
+    dropped; the log is unusable (one-line reason) when nothing is left or more than ``max_bad_fraction``
+    of it is bad."""
     from sixdof.identify.logs import MissingSignalsError
     from sixdof.identify.prepare import prepare
 
@@ -96,18 +104,56 @@ def marine_log_data(log: Any, vehicle: str, *, rate: float | None = None, fc: fl
         raise UnusableDataError(src, f"unusable for the {vehicle} model: missing {', '.join(exc.missing)}") from None
     if ds.t.shape[0] < 50:
         raise UnusableDataError(src, f"only {ds.t.shape[0]} samples (need >= 50)")
-    if not np.all(ds.valid):
-        raise UnusableDataError(src, f"{int(np.sum(~ds.valid))} grid samples fall in gaps of the state signals")
     X = np.stack([ds[n] for n in states], axis=1)
-    qn = np.linalg.norm(X[:, 3:7], axis=1)
-    if np.any(qn < 0.5) or not np.all(np.isfinite(X)):
-        raise UnusableDataError(src, "attitude quaternion (qw, qx, qy, qz) is not a unit quaternion")
-    X[:, 3:7] /= qn[:, None]
     U = np.stack([ds[n] for n, _ in ctrls], axis=1)  # in the units of marine_control_columns (AUV shaft: rpm)
     dt = float(ds.t[1] - ds.t[0])
-    md = marine_data(X, U, dt, vehicle, fc=fc, source=src, guard=guard)
+    qn = np.linalg.norm(X[:, 3:7], axis=1)
+    fin = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(U), axis=1)
+    if np.any(fin & (qn < 0.5)):
+        raise UnusableDataError(src, "attitude quaternion (qw, qx, qy, qz) is not a unit quaternion")
+    # bad data, cut: time gaps of the log (grid points between samples further apart than the gap limit),
+    # non-finite samples (DVL dropouts logged as NaN), and DVL velocity frozen (u, v, w repeated exactly) for
+    # longer than frozen_s
+    gap = ~np.asarray(ds.valid, dtype=bool)
+    nan = ~fin
+    uvw = X[:, 7:10]
+    same = np.concatenate([[False], np.all(uvw[1:] == uvw[:-1], axis=1)])
+    frozen = np.zeros(ds.t.shape, dtype=bool)
+    k_frozen = max(int(round(frozen_s / dt)), 2)
+    for a, b in runs(same):
+        if b - a >= k_frozen:
+            frozen[a - 1:b] = True
+    good = ~(gap | nan | frozen)
+    cuts = {"time gaps": float(gap.sum() * dt), "non-finite (NaN) state or control": float(nan.sum() * dt),
+            f"DVL velocity frozen > {frozen_s:g} s": float(frozen.sum() * dt)}
+    reasons = [f"{k} {v:.1f} s" for k, v in cuts.items() if v > 0]
+    k_min = max(int(round(min_duration / dt)), 50)
+    keep = [(a, b) for a, b in runs(good) if b - a >= k_min]
+    if not keep:
+        raise UnusableDataError(src, "no usable stretch of >= " f"{max(min_duration, 50 * dt):g} s after cutting bad "
+                                     "data (" + ", ".join(reasons or ["none"]) + ")")
+    bad_s = float((~good).sum() * dt)
+    if bad_s > 0 and bad_s > max_bad_fraction * ds.t.shape[0] * dt:
+        raise UnusableDataError(src, f"{100 * bad_s / (ds.t.shape[0] * dt):.0f} % of the log is bad data ("
+                                     + ", ".join(reasons) + f"; more than {100 * max_bad_fraction:.0f} %)")
+    parts = []
+    for a, b in keep:
+        Xs = X[a:b].copy()
+        Xs[:, 3:7] /= qn[a:b, None]
+        p = marine_data(Xs, U[a:b], dt, vehicle, fc=fc, source=src, guard=guard)
+        t0 = float(ds.t[a] - ds.t[0])
+        p.t = p.t + t0
+        p.inputs["t_rel"] = p.inputs["t_rel"] + t0
+        p.sources = [{**p.sources[0], "t0": float(ds.t[a]), "t1": float(ds.t[b - 1])}]
+        parts.append(p)
+    md = concat_data(parts)
+    md.groups = np.zeros(md.n, dtype=int)  # one file: the cut pieces stay one cross-validation group
+    md.meta = dict(parts[0].meta)
     md.meta["prepare"] = ds.report
     md.meta["warnings"] = list(getattr(log, "warnings", []))
+    md.meta["bad_data"] = {"cut_s": cuts, "segments": [(float(ds.t[a]), float(ds.t[b - 1])) for a, b in keep]}
+    if reasons:
+        md.meta["warnings"].append("bad data cut: " + ", ".join(reasons))
     return md
 
 

@@ -12,7 +12,7 @@ from sixdof.dynamics import quadcopter as qd
 from sixdof.identify.model_data import ModelData, UnusableDataError, guard_mask, runs
 from sixdof.identify.quad_model import CF_V_REF, QuadModel
 
-__all__ = ["crazyflie_data", "px4_model", "px4_data", "QUAD_STATE_COLUMNS", "quad_state_data", "quad_log",
+__all__ = ["crazyflie_data", "px4_model", "px4_data", "px4_health", "QUAD_STATE_COLUMNS", "quad_state_data", "quad_log",
            "quad_log_data"]
 
 
@@ -27,6 +27,9 @@ def crazyflie_data(
     trim: float = 0.3,
     min_duration: float = 1.0,
     guard: float = 0.25,
+    max_jump_m: float = 1.0,
+    max_dv: float = 2.0,
+    jump_margin: float = 0.5,
 ) -> ModelData:
     """:class:`ModelData` of :class:`QuadModel` from a Crazyflie motor log (CrazyPAD layout) or a synthetic one.
 
@@ -37,7 +40,9 @@ def crazyflie_data(
     below which the attitude loop's dynamic torques J omega_dot stay under ~0.1 mm of thrust-centre shift for
     the degree-level attitude motion of these flights, so the unlogged pitch rate does not matter, and above
     the 0.63 Hz of a 63 cm pendulum): f_thrust = |dv/dt + g e_z| and the commanded
-    thrust centre / yaw arm of :meth:`QuadModel.measured_channels`. Raises :class:`UnusableDataError` (one-line reason) when the log lacks what the
+    thrust centre / yaw arm of :meth:`QuadModel.measured_channels`. State-estimate jumps (height change >
+    ``max_jump_m`` [m] or velocity change > ``max_dv`` [m/s] between two samples at ``rate``: 20 m/s, 50 m/s^2
+    for a Crazyflie) are cut with ``jump_margin`` s either side (``meta["estimator_health"]``). Raises :class:`UnusableDataError` (one-line reason) when the log lacks what the
     model needs (e.g. controller-type records misfiled as a motor log) or has no airborne segment.
     """
     from sixdof.identify.prepare import find_intervals, prepare
@@ -73,6 +78,17 @@ def crazyflie_data(
         zg = float(np.median(z[j0:a + 1]))
         h[a:b] = z[a:b] - zg
     air = on & (h > h_min)
+    # state-estimate jumps (Kalman resets, lost flow / lighthouse deck): cut +- jump_margin s around them
+    P = np.stack([ds[f"stateEstimate.{c}"] for c in ("vx", "vy", "vz")], axis=1)
+    dv = np.concatenate([[0.0], np.linalg.norm(np.diff(P, axis=0), axis=1)])
+    dz = np.concatenate([[0.0], np.abs(np.diff(z))])
+    jumps = np.flatnonzero((dz > max_jump_m) | (dv > max_dv) | ~np.isfinite(dz) | ~np.isfinite(dv))
+    est_bad = np.zeros(t.shape, dtype=bool)
+    k_m = int(round(jump_margin * rate))
+    for j in jumps.tolist():
+        est_bad[max(j - k_m, 0):j + k_m + 1] = True
+    n_cut = int((air & est_bad).sum())
+    air = air & ~est_bad
     kept, dropped = find_intervals(t, air, min_duration=min_duration, trim=trim)
     if not kept:
         raise UnusableDataError(src, f"no airborne segment (all motors > {idle:g} of full scale and height > "
@@ -134,6 +150,10 @@ def crazyflie_data(
         meta["warnings"].append("pwm.mN_pwm not logged: using motor.mN (after any firmware battery compensation)")
     units = QuadModel(p).units
     meta["guard_s"] = guard
+    meta["estimator_health"] = {"cut_s": n_cut / rate, "jumps": int(jumps.size)}
+    if n_cut:
+        meta["warnings"].append(f"state estimate jumps (height > {max_jump_m:g} m or velocity > {max_dv:g} m/s in "
+                                f"one sample) at {jumps.size} sample(s): {n_cut / rate:.1f} s of airborne data cut")
     return ModelData(np.concatenate(parts_y), {k: np.concatenate(v) for k, v in parts_in.items()}, segs, rate, fc,
                      QuadModel(p).channels, units, np.concatenate(ts),
                      {k: np.concatenate(v) for k, v in regs.items()}, srcs, meta=meta,
@@ -171,15 +191,85 @@ def px4_model(log: Any) -> QuadModel:
     return m
 
 
+def px4_health(log: Any, t: np.ndarray, *, max_jump_m: float = 5.0, max_speed: float = 20.0,
+               margin: float = 1.0) -> tuple[np.ndarray, list[str]]:
+    """Estimator (EKF2) health on the grid ``t`` [s]: (bad (N,) bool, reasons [str]).
+
+    Bad near (+- ``margin`` s of) a native ``vehicle_local_position`` sample where: the position moved more
+    than ``max_jump_m`` [m] since the previous sample (a jump: 5 m in one 10 Hz sample is 50 m/s, far beyond
+    these multirotors), the velocity magnitude exceeds ``max_speed`` [m/s] (implausible for them), the
+    estimator says its position is invalid (``xy_valid`` / ``z_valid`` = 0), or a position reset happened
+    (``xy_reset_counter`` / ``z_reset_counter`` changed); and where ``estimator_status.filter_fault_flags``
+    is nonzero or ``estimator_status.innovation_check_flags`` has a velocity / position / height bit (0-3)
+    set (when those topics are logged)."""
+    t = np.asarray(t, dtype=float)
+    bad = np.zeros(t.shape, dtype=bool)
+    reasons: list[str] = []
+    names = set(log.names())
+
+    def mark(tb: np.ndarray, what: str) -> None:
+        if tb.size == 0:
+            return
+        lo = np.searchsorted(t, tb - margin)
+        hi = np.searchsorted(t, tb + margin, side="right")
+        d = np.zeros(t.size + 1, dtype=int)
+        np.add.at(d, lo, 1)
+        np.add.at(d, hi, -1)
+        bad[np.cumsum(d)[:-1] > 0] = True
+        reasons.append(f"{what} ({tb.size} sample(s) from t = {tb[0]:.1f} s)")
+
+    lp = "vehicle_local_position."
+    pos = [lp + c for c in ("x", "y", "z")]
+    if all(c in names for c in pos):
+        ts = log[pos[0]].t
+        P = np.stack([np.interp(ts, log[c].t, log[c].values) for c in pos], axis=1)
+        jump = np.concatenate([[0.0], np.linalg.norm(np.diff(P, axis=0), axis=1)])
+        mark(ts[jump > max_jump_m], f"EKF2 local position jumps > {max_jump_m:g} m per sample (largest "
+                                    f"{float(jump.max()):.1f} m)")
+        nonfin = ~np.all(np.isfinite(P), axis=1)
+        mark(ts[nonfin], "EKF2 local position not finite")
+    vel = [lp + c for c in ("vx", "vy", "vz")]
+    if all(c in names for c in vel):
+        ts = log[vel[0]].t
+        V = np.stack([np.interp(ts, log[c].t, log[c].values) for c in vel], axis=1)
+        sp = np.linalg.norm(V, axis=1)
+        mark(ts[sp > max_speed], f"EKF2 speed > {max_speed:g} m/s (largest {float(np.nanmax(sp)):.1f} m/s)")
+    for c, what in ((lp + "xy_valid", "EKF2 horizontal position invalid (xy_valid = 0)"),
+                    (lp + "z_valid", "EKF2 height invalid (z_valid = 0)")):
+        if c in names:
+            sg = log[c]
+            mark(sg.t[np.asarray(sg.values, float) < 0.5], what)
+    for c, what in ((lp + "xy_reset_counter", "EKF2 horizontal position reset"),
+                    (lp + "z_reset_counter", "EKF2 height reset")):
+        if c in names:
+            sg = log[c]
+            v = np.asarray(sg.values, float)
+            mark(sg.t[1:][np.diff(v) != 0], what)
+    es = "estimator_status."
+    if es + "filter_fault_flags" in names:
+        sg = log[es + "filter_fault_flags"]
+        mark(sg.t[np.asarray(sg.values, float) != 0], "EKF2 filter fault flags set (estimator_status)")
+    if es + "innovation_check_flags" in names:
+        sg = log[es + "innovation_check_flags"]
+        v = np.nan_to_num(np.asarray(sg.values, float)).astype(np.int64)
+        mark(sg.t[(v & 0xF) != 0], "EKF2 velocity / position / height innovation checks failed (estimator_status)")
+    return bad, reasons
+
+
 def px4_data(log: Any, *, model: QuadModel | None = None, fc: Any = (2.0, 1.0, 1.0, 1.0), rate: float = 10.0,
-             h_min: float = 0.3, trim: float = 1.0, min_duration: float = 3.0, guard: float = 0.5) -> ModelData:
+             h_min: float = 0.3, trim: float = 1.0, min_duration: float = 3.0, guard: float = 0.5,
+             max_bad_fraction: float = 0.5) -> ModelData:
     """:class:`ModelData` of :class:`QuadModel` (normalized thrust map, FRD) from a PX4 ULog FlightLog.
 
     Grid: ``rate`` Hz (the ``actuator_motors`` rate). ``cmd``: actuator_motors.control[i] (zero-order hold);
     measured f_thrust: |specific force| from ``sensor_combined`` (200 Hz accelerometer vector averaged over
     each grid interval, then its magnitude; rotation invariant); ``vz``: up velocity (-vehicle_local_position.vz); ``h``: height above the take-off
     point; ``vbat``: battery_status.voltage_v (absent when the log says it was not measured). Airborne:
-    armed, not landed, all motors > 0.05, height > ``h_min``. Raises :class:`UnusableDataError`.
+    armed, not landed, all motors > 0.05, height > ``h_min``. Estimator health (:func:`px4_health`: position
+    jumps, implausible speeds, invalid / reset / fault flags): the bad stretches are cut from the airborne
+    segments (``meta["estimator_health"]``, a warning); the log is unusable (:class:`UnusableDataError`, a
+    one-line reason naming EKF2) when more than ``max_bad_fraction`` of the airborne time is bad or nothing
+    airborne is left.
     """
     from sixdof.identify.prepare import find_intervals, resample
 
@@ -223,6 +313,14 @@ def px4_data(log: Any, *, model: QuadModel | None = None, fc: Any = (2.0, 1.0, 1
         zg = float(np.median(z_up[j0:min(j0 + max(int(rate), 3), b)]))
         h[a:b] = z_up[a:b] - zg
     air = on & ~landed & (h > h_min)
+    bad, health = px4_health(log, t)
+    n_air = int(air.sum())
+    n_bad = int((air & bad).sum())
+    if n_bad and (n_bad > max_bad_fraction * n_air or not find_intervals(t, air & ~bad, min_duration=min_duration,
+                                                                        trim=trim)[0]):
+        raise UnusableDataError(src, f"estimator EKF2 unhealthy in {100 * n_bad / max(n_air, 1):.0f} % of the "
+                                     "airborne time: " + "; ".join(health))
+    air = air & ~bad
     kept, dropped = find_intervals(t, air, min_duration=min_duration, trim=trim)
     if not kept:
         raise UnusableDataError(src, f"no airborne segment (armed, not landed, motors > 0.05, height > {h_min:g} m, "
@@ -265,7 +363,9 @@ def px4_data(log: Any, *, model: QuadModel | None = None, fc: Any = (2.0, 1.0, 1
         warns.append("battery voltage not measured: battery_thrust is not a candidate")
     if not has_vb:
         warns.append("horizontal velocity / attitude not logged: rotor_drag_moment is not a candidate")
-    meta = {"model": "px4", "warnings": warns, "has_vbat": has_v, "segments_dropped": dropped, "rate_hz": rate,
+    if n_bad:
+        warns.append(f"estimator EKF2: {n_bad / rate:.1f} s of airborne data cut: " + "; ".join(health))
+    meta = {"model": "px4", "warnings": warns, "estimator_health": {"cut_s": n_bad / rate, "reasons": health}, "has_vbat": has_v, "segments_dropped": dropped, "rate_hz": rate,
             "source": src, "hover_thrust": mdl.hover_thrust, "sys_autostart": log.metadata.get("sys_autostart"),
             "command_signal": "actuator_motors.control"}
     return ModelData(np.concatenate(ys), {k: np.concatenate(v) for k, v in ins.items()}, segs, rate, fc,

@@ -33,7 +33,19 @@ import numpy as np
 
 from sixdof.identify.calibrated import Calibration, _jsonable, effect_records
 
-__all__ = ["REPORT_SCHEMA", "build_report", "write_report", "markdown", "plot_result", "validate_report"]
+__all__ = ["REPORT_SCHEMA", "build_report", "write_report", "markdown", "plot_result", "validate_report",
+           "MAX_NRMSE", "goodness_of_fit", "bound_notes", "verdict", "unit_text"]
+
+#: default goodness-of-fit gate: the largest held-out NRMSE (``error_after``, per channel: RMSE / std of the
+#: measured channel, so 1 = no better than predicting the mean) a baseline calibration may leave before it is
+#: declared unable to explain its own baseline. Measured (this round, default loop settings): CrazyPAD E9
+#: five normal flights f_thrust 0.81, thrust_center_x 0.67, thrust_center_y 1.12, yaw_arm 1.01; PX4
+#: gps_interference.ulg 1.09 / 1.03 / 1.08 / 1.07 and battery_brownout.ulg 1.04 / 1.04 / 1.02 / 1.15 (the
+#: thrust-pattern channels of steady flights carry little explainable variance, so ~1 is their normal level;
+#: a clean synthetic Crazyflie hover gives 1.0 there and 0.04 in f_thrust); a synthetic Crazyflie log whose
+#: motor commands were shuffled in 1 s blocks (x U(0.7, 1.3)) leaves f_thrust at 1.33. Quads: 1.25, between.
+#: Marine (auv, rov): 1.5, not measured on real logs (none are shared); the issue's REMUS case left 66.
+MAX_NRMSE = {"crazyflie": 1.25, "px4": 1.25, "quad": 1.25, "auv": 1.5, "rov": 1.5}
 
 REPORT_SCHEMA = "sixdof.identify.report/1"
 
@@ -95,6 +107,9 @@ def build_report(result: Any, *, vehicle: str, role: str = "diagnosis", calibrat
         rep["best_rejected_candidate"] = {k: b.get(k) for k in ("key", "name", "improvement", "fold_wins", "delta_bic",
                                                                  "change_vs_normal_spread", "params",
                                                                  "rejected_because")}
+    from sixdof.identify.loop import at_bound_rejections
+
+    rep["at_bound_rejected"] = at_bound_rejections(result.iterations)
     if calibration is not None:
         rep["baseline"] = {"files": calibration.baseline.get("files", []), "calibration": calibration.source,
                            "effects": [{"key": e["key"], "name": e["name"],
@@ -102,7 +117,129 @@ def build_report(result: Any, *, vehicle: str, role: str = "diagnosis", calibrat
                                        for e in calibration.effects]}
     if extra:
         rep.update(extra)
+    rep["at_bound_notes"] = bound_notes(rep)
+    if role == "diagnosis":
+        rep["verdict"] = verdict(rep)
     return _jsonable(rep)
+
+
+def unit_text(unit: str | None) -> str:
+    """A unit for people: "-" for dimensionless ("1", "" or None)."""
+    return "-" if unit in (None, "", "1") else str(unit)
+
+
+def goodness_of_fit(rep: dict[str, Any], max_nrmse: float) -> dict[str, Any]:
+    """The goodness-of-fit gate of a calibration report: {passed, max_nrmse, worst [(channel, nrmse)], message}.
+
+    Fails when any channel's held-out NRMSE after calibration (``error_after``) exceeds ``max_nrmse`` (or
+    is not finite). ``message`` (only when failed) is one line: "model cannot explain the baseline: <worst
+    channels with their NRMSE>; <residual evidence>"."""
+    ch = rep["error_after"]["channels"]
+    vals = [(c["name"], float(ch[c["name"]]["nrmse"])) for c in rep["channels"]]
+    bad = sorted([(n, v) for n, v in vals if not (math.isfinite(v) and v <= max_nrmse)],
+                 key=lambda nv: -nv[1] if math.isfinite(nv[1]) else -math.inf)
+    out: dict[str, Any] = {"passed": not bad, "max_nrmse": float(max_nrmse),
+                           "worst": sorted(vals, key=lambda nv: -nv[1] if math.isfinite(nv[1]) else -math.inf)[:3]}
+    if bad:
+        ev = rep.get("unexplained", {}).get("statement", "")
+        out["failed_channels"] = bad
+        out["message"] = ("model cannot explain the baseline: "
+                          + ", ".join(f"{n} NRMSE {v:.3g}" for n, v in bad)
+                          + f" (held-out, threshold {max_nrmse:g}); " + (ev or "no residual diagnostics"))
+    return out
+
+
+def bound_notes(rep: dict[str, Any]) -> list[str]:
+    """One line per effect whose fitted parameter sits at a bound, in the report's effects (final fit) or
+    rejected for it during selection: "<effect>: <param> at its bound <value>; not reported as a finding"."""
+    lines = []
+    for e in rep.get("effects", []):
+        vals = {p["name"]: p["value"] for p in e.get("parameters", [])}
+        for q in e.get("at_bound", []):
+            lines.append(f"{e['key']}: {q} at its bound {_fmt(vals.get(q))}; not reported as a finding")
+    for r in rep.get("at_bound_rejected", []):
+        for q, v in r["params"].items():
+            line = f"{r['key']}: {q} at its bound {_fmt(v)}; not reported as a finding"
+            if line not in lines:
+                lines.append(line)
+    return lines
+
+
+_ROTOR_HINT = "look for a damaged or loose propeller, a weak motor, or extra weight near M{r}"
+_HINTS = {
+    "com_offset": "look for a shifted battery or payload",
+    "mass_change": "look for added or missing payload",
+    "battery_thrust": "check the battery (sag under load, worn cells)",
+    "motor_time_constant": "look for worn motors or ESC settings",
+    "ocean_current": "an unmodelled water current",
+    "buoyancy_offset": "check ballast and trapped air / flooded volumes",
+    "thruster_loss": "look for a fouled or damaged thruster",
+}
+
+
+def _finding(e: dict[str, Any], role: str) -> str:
+    ref = "the baseline flights" if role == "diagnosis" else "nominal"
+    if "rotor" in e and e.get("thrust_factor") is not None:
+        p = next((p for p in e["parameters"] if p["name"].startswith("thrust_factor")), None)
+        base = p.get("baseline", 1.0) if p else 1.0
+        rel = float(e["thrust_factor"]) / float(base or 1.0) - 1.0
+        more = "less" if rel < 0 else "more"
+        return (f"rotor {e['rotor']} gives {abs(100 * rel):.0f} % {more} thrust than {ref}: "
+                + _ROTOR_HINT.format(r=e["rotor"]))
+    if "thruster" in e and e.get("thrust_factor") is not None:
+        return (f"thruster {e['thruster']} gives {abs(100 * (float(e['thrust_factor']) - 1.0)):.0f} % "
+                f"{'less' if float(e['thrust_factor']) < 1 else 'more'} thrust than nominal: "
+                + _HINTS["thruster_loss"])
+    if "offset_m" in e:
+        off = e["offset_m"]
+        return (f"the centre of mass is shifted by [{1000 * off[0]:.1f}, {1000 * off[1]:.1f}] mm "
+                f"({e.get('offset_frame', '')} x, y) from {ref}: " + _HINTS["com_offset"])
+    vals = ", ".join(f"{p['name']} = {_fmt(p['value'], 3)} {unit_text(p.get('unit'))}".replace(" -", "")
+                     for p in e["parameters"])
+    hint = _HINTS.get(e["name"])
+    return f"{e['name'].replace('_', ' ')} ({vals})" + (f": {hint}" if hint else "")
+
+
+def verdict(rep: dict[str, Any], near_tie: float = 0.8, small: float = 0.05) -> dict[str, Any]:
+    """A plain verdict built from a report: {sentence, caveats [str]}.
+
+    The sentence names the first effect that is a finding (added, no parameter at a bound) with what to look
+    for, and the best alternative that explains it almost as well (held-out improvement >= ``near_tie`` x the
+    finding's, among the candidates of the same iteration). Caveats: parameters at a bound, near-ties, effects
+    that changed the held-out error by less than ``small`` (relative), the gate, and for no finding the best
+    rejected candidate with its reasons."""
+    role = rep.get("role", "diagnosis")
+    caveats: list[str] = []
+    gate = rep.get("gate")
+    if gate and not gate.get("passed", True):
+        caveats.append(gate["message"])
+    caveats += bound_notes(rep)
+    found = [e for e in rep.get("effects", []) if not e.get("at_bound")]
+    if found:
+        parts = []
+        for k, e in enumerate(found):
+            s = _finding(e, role)
+            alts = [a for a in e.get("alternatives", [])
+                    if a.get("improvement", 0.0) >= near_tie * e["improvement"]["heldout_relative"] > 0]
+            if alts:
+                s += f"; {alts[0]['key']} explains it almost as well"
+                caveats.append(f"near-tie: {alts[0]['key']} improves the held-out error by "
+                               f"{100 * alts[0]['improvement']:.1f} % against {100 * e['improvement']['heldout_relative']:.1f} % "
+                               f"for {e['key']}")
+            if e["improvement"]["heldout_relative"] < small:
+                caveats.append(f"{e['key']} changed the held-out error little "
+                               f"({100 * e['improvement']['heldout_relative']:.1f} %)")
+            parts.append(s if k == 0 else "also " + s)
+        sentence = "; ".join(parts) + "."
+        sentence = sentence[0].upper() + sentence[1:]
+    else:
+        what = "the baseline flights" if role == "diagnosis" else "the nominal model"
+        sentence = f"No effect found: this log is consistent with {what}."
+        br = rep.get("best_rejected_candidate")
+        if br and br.get("improvement") is not None and br["improvement"] > 0:
+            caveats.append(f"closest candidate {br['key']} (held-out improvement {100 * br['improvement']:.1f} %) "
+                           "rejected: " + "; ".join(br.get("rejected_because") or []))
+    return {"sentence": sentence, "caveats": caveats}
 
 
 def validate_report(rep: dict[str, Any]) -> list[str]:
@@ -222,6 +359,22 @@ def _fmt(v: Any, digits: int = 4) -> str:
 def markdown(rep: dict[str, Any], figures: Sequence[str] = ()) -> str:
     """Markdown text of a report dict."""
     L = [f"# {rep.get('role', 'analysis').capitalize()} report: {rep.get('vehicle')}", ""]
+    gate = rep.get("gate")
+    if gate and not gate.get("passed", True):
+        L += [f"**{gate['message']}**", ""]
+        if gate.get("forced"):
+            L += ["(--force: the calibration was used for diagnosis anyway.)", ""]
+        if rep.get("not_diagnosed"):
+            L += ["Not diagnosed (the calibration failed the goodness-of-fit gate):"]
+            L += [f"- `{f}`" for f in rep["not_diagnosed"]] + [""]
+    v = rep.get("verdict")
+    if v:
+        L += [f"**Verdict:** {v['sentence']}", ""]
+        L += [f"- caveat: {c}" for c in v.get("caveats", []) if not (gate and c == gate.get("message"))]
+        if v.get("caveats"):
+            L.append("")
+    elif bound_notes(rep):
+        L += [f"- {b}" for b in bound_notes(rep)] + [""]
     dat = rep["data"]
     L.append(f"Body frame **{rep['body_frame']}**; {len(dat['files'])} file(s), {len(dat['segments'])} segment(s), "
              f"{_fmt(dat.get('duration_used_s'))} s used; runtime {_fmt(rep.get('runtime_s'), 3)} s.")
@@ -240,7 +393,7 @@ def markdown(rep: dict[str, Any], figures: Sequence[str] = ()) -> str:
     for c in rep["channels"]:
         b = rep["error_before"]["channels"][c["name"]]
         a = rep["error_after"]["channels"][c["name"]]
-        L.append(f"| {c['name']} | {c['unit']} | {_fmt(b['nrmse'])} | {_fmt(a['nrmse'])} | {_fmt(b['rmse'])} | "
+        L.append(f"| {c['name']} | {unit_text(c['unit'])} | {_fmt(b['nrmse'])} | {_fmt(a['nrmse'])} | {_fmt(b['rmse'])} | "
                  f"{_fmt(a['rmse'])} |")
     L.append(f"| overall (mean NRMSE) | | {_fmt(rep['error_before']['overall']['nrmse_mean'])} | "
              f"{_fmt(rep['error_after']['overall']['nrmse_mean'])} | | |")
@@ -260,7 +413,7 @@ def markdown(rep: dict[str, Any], figures: Sequence[str] = ()) -> str:
                  f"dBIC {_fmt(imp['delta_bic'])}")
         for p in e["parameters"]:
             ch = f", change from baseline {_fmt(p['change_from_baseline'])}" if "change_from_baseline" in p else ""
-            L.append(f"   - {p['name']} = {_fmt(p['value'])} +- {_fmt(p['stderr'], 2)} {p['unit']} "
+            L.append(f"   - {p['name']} = {_fmt(p['value'])} +- {_fmt(p['stderr'], 2)} {unit_text(p['unit'])} "
                      f"(nominal {_fmt(p['nominal'])}{ch})")
     br = rep.get("best_rejected_candidate")
     if br:

@@ -100,7 +100,7 @@ def test_cli_reports_unusable_input_with_exit_status(cp, tmp_path, capsys):
     base = sorted((cp / "normal_flight").glob("E9_log0*.bin"))[:1]
     bad = cp / "cut_propeller_M3_2mm" / "E9_log00.bin"
     rc = main(["--vehicle", "crazyflie", "--baseline", *map(str, base), "--", str(bad), "--out", str(tmp_path),
-               "--no-plots", "--quiet", "--max-effects", "2"])
+               "--no-plots", "--quiet", "--max-effects", "2", "--force"])
     err = capsys.readouterr().err
     assert rc == 2
     lines = [ln for ln in err.splitlines() if ln.startswith("unusable:")]

@@ -1,7 +1,7 @@
 """Layering of the package: dynamics/ is the bottom (the only physics), nothing imports upwards.
 
 Allowed edges (package -> packages it may import): dynamics -> (none); envs -> dynamics; identify -> dynamics;
-wrappers -> dynamics, envs; baselines -> dynamics, envs, wrappers; benchmarks -> anything. Checked on the
+wrappers -> dynamics, envs; baselines -> dynamics, envs, wrappers, identify; benchmarks -> anything. Checked on the
 source (AST), imports inside functions included.
 """
 
@@ -16,7 +16,7 @@ ALLOWED = {
     "envs": {"dynamics"},
     "identify": {"dynamics"},
     "wrappers": {"dynamics", "envs"},
-    "baselines": {"dynamics", "envs", "wrappers"},
+    "baselines": {"dynamics", "envs", "wrappers", "identify"},  # the CLIs load calibrated params
 }
 
 
