@@ -79,7 +79,7 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 
 from sixdof.dynamics import marine
-from sixdof.dynamics.backend import check_array, namespace
+from sixdof.dynamics.backend import namespace
 from sixdof.dynamics.effects import make_effects
 from sixdof.dynamics.marine_effects import (
     AUV_EFFECTS,
@@ -354,19 +354,10 @@ def remus100() -> AUVParams:
 # --- model terms ---------------------------------------------------------------------------------------------
 
 
-def _mass_terms(params: AUVParams, xp: Any) -> tuple[Array, Array, Array, Array]:
+def _mass_terms(params: Any, xp: Any) -> tuple[Array, Array, Array, Array]:
     """(M_RB, M_A, r_g, r_b) with the cg_offset, cb_offset and added_mass_scale effects applied."""
-    eff = effects_of(params)
-    r_g, r_b = xp.asarray(params.r_g), xp.asarray(params.r_b)
-    if "cg_offset" in eff:
-        r_g = r_g + xp.asarray(eff["cg_offset"])
-    if "cb_offset" in eff:
-        r_b = r_b + xp.asarray(eff["cb_offset"])
-    M_A = xp.asarray(params.M_A)
-    if "added_mass_scale" in eff:
-        M_A = M_A * eff["added_mass_scale"]
-    M_RB, M_A = marine.mass_matrices(params.mass, r_g, xp.asarray(params.I_g), M_A)
-    return M_RB, M_A, r_g, r_b
+    return marine.effective_mass_terms(params.mass, params.r_g, params.r_b, params.I_g, params.M_A, effects_of(params), xp,
+                                       symmetrize=False)
 
 
 def rigid_body_mass_matrix(params: AUVParams) -> Array:
@@ -600,20 +591,9 @@ def _derivative_consts(x: Array, u: Array, params: AUVParams, v_c_n: Array, a_c_
     )
 
 
-def _zeros3_like(x: Array) -> Array:
-    xp = namespace(x)
-    return xp.zeros(3, dtype=x.dtype)
-
-
 def _check_inputs(x: Array, u: Array, v_c_n: Array | None, a_c_n: Array | None,
                   check: bool = True) -> tuple[Array, ...]:
-    if not check:
-        return (x, u, _zeros3_like(x) if v_c_n is None else v_c_n, _zeros3_like(x) if a_c_n is None else a_c_n)
-    x = check_array("x", x, (STATE_SIZE,))
-    u = check_array("u", u, (CONTROL_SIZE,))
-    v_c_n = _zeros3_like(x) if v_c_n is None else check_array("v_c_n", v_c_n, (3,))
-    a_c_n = _zeros3_like(x) if a_c_n is None else check_array("a_c_n", a_c_n, (3,))
-    return x, u, v_c_n, a_c_n
+    return marine.check_inputs(x, u, v_c_n, a_c_n, CONTROL_SIZE, check)
 
 
 def auv_forces(x: Array, u: Array, params: AUVParams, v_c_n: Array | None = None) -> dict[str, Array]:

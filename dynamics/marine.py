@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from sixdof.dynamics.backend import namespace
+from sixdof.dynamics.backend import check_array, namespace
 from sixdof.dynamics.rotations import quat_derivative, quat_normalize, quat_to_rotmat, skew
 
 Array = Any
@@ -33,6 +33,8 @@ GRAVITY = 9.81  # m/s^2, Fossen's value for marine craft
 RHO_SEAWATER = 1026.0  # kg/m^3
 
 __all__ = [
+    "effective_mass_terms",
+    "check_inputs",
     "STATE_SIZE",
     "GRAVITY",
     "RHO_SEAWATER",
@@ -79,6 +81,40 @@ def mass_matrix(m: Any, r_g: Array, I_g: Array, M_A: Array) -> Array:
     """Total mass matrix M = M_RB + M_A (6x6) about the CO (the one definition for the AUV and the ROV)."""
     M_RB, M_A = mass_matrices(m, r_g, I_g, M_A)
     return M_RB + M_A
+
+
+def effective_mass_terms(m: Any, r_g: Array, r_b: Array, I_g: Array, M_A: Array, effects: Any, xp: Any,
+                         symmetrize: bool = False) -> tuple[Array, Array, Array, Array]:
+    """(M_RB, M_A, r_g, r_b) of a craft with the ``cg_offset`` / ``cb_offset`` [m, FRD] and ``added_mass_scale``
+    effects of ``effects`` applied (absent keys: nominal). ``symmetrize`` returns the symmetric part of M_RB."""
+    r_g, r_b = xp.asarray(r_g), xp.asarray(r_b)
+    if "cg_offset" in effects:
+        r_g = r_g + xp.asarray(effects["cg_offset"])
+    if "cb_offset" in effects:
+        r_b = r_b + xp.asarray(effects["cb_offset"])
+    M_A = xp.asarray(M_A)
+    if "added_mass_scale" in effects:
+        M_A = M_A * effects["added_mass_scale"]
+    M_RB, M_A = mass_matrices(m, r_g, xp.asarray(I_g), M_A)
+    if symmetrize:
+        M_RB = 0.5 * (M_RB + M_RB.T)
+    return M_RB, M_A, r_g, r_b
+
+
+def check_inputs(x: Array, u: Array, v_c_n: Array | None, a_c_n: Array | None, control_size: int,
+                 check: bool = True) -> tuple[Array, ...]:
+    """Validated (x (13,), u (control_size,), v_c_n (3,), a_c_n (3,)); absent currents are zeros. ``check=False``
+    (the envs, which detect divergence themselves) only fills the defaults."""
+    if check:
+        x = check_array("x", x, (STATE_SIZE,))
+        u = check_array("u", u, (control_size,))
+        if v_c_n is not None:
+            v_c_n = check_array("v_c_n", v_c_n, (3,))
+        if a_c_n is not None:
+            a_c_n = check_array("a_c_n", a_c_n, (3,))
+    xp = namespace(x)
+    zero = xp.zeros(3, dtype=x.dtype)
+    return x, u, zero if v_c_n is None else v_c_n, zero if a_c_n is None else a_c_n
 
 
 def coriolis_from_mass(M: Array, nu: Array) -> Array:

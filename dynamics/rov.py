@@ -279,19 +279,10 @@ def rov_constants(params: ROVParams, xp: Any = None) -> ROVConstants:
                         xp.asarray(params.thrust_max))
 
 
-def _mass_terms(params: ROVParams, xp: Any) -> tuple[Array, Array, Array, Array]:
+def _mass_terms(params: Any, xp: Any) -> tuple[Array, Array, Array, Array]:
     """(M_RB, M_A, r_g, r_b) with the cg_offset, cb_offset and added_mass_scale effects applied."""
-    eff = effects_of(params)
-    r_g, r_b = xp.asarray(params.r_g), xp.asarray(params.r_b)
-    if "cg_offset" in eff:
-        r_g = r_g + xp.asarray(eff["cg_offset"])
-    if "cb_offset" in eff:
-        r_b = r_b + xp.asarray(eff["cb_offset"])
-    added = xp.asarray(params.added_mass)
-    if "added_mass_scale" in eff:
-        added = added * eff["added_mass_scale"]
-    M_RB, M_A = marine.mass_matrices(params.mass, r_g, xp.asarray(params.inertia), added)
-    return 0.5 * (M_RB + M_RB.T), M_A, r_g, r_b
+    return marine.effective_mass_terms(params.mass, params.r_g, params.r_b, params.inertia, params.added_mass, effects_of(params), xp,
+                                       symmetrize=True)
 
 
 def mass_matrix(params: ROVParams) -> Array:
@@ -430,20 +421,9 @@ def _derivative_consts(x: Array, tau: Array, c: ROVConstants, v_c: Array, a_c: A
     return xp.concatenate([rot(nu1), q_dot, nu_dot])
 
 
-def _zeros3_like(x: Array) -> Array:
-    xp = namespace(x)
-    return xp.zeros(3, dtype=x.dtype)
-
-
 def _check_inputs(x: Array, u: Array, v_c_n: Array | None, a_c_n: Array | None,
                   check: bool = True) -> tuple[Array, ...]:
-    if not check:
-        return (x, u, _zeros3_like(x) if v_c_n is None else v_c_n, _zeros3_like(x) if a_c_n is None else a_c_n)
-    x = check_array("x", x, (STATE_SIZE,))
-    u = check_array("u", u, (CONTROL_SIZE,))
-    v_c_n = _zeros3_like(x) if v_c_n is None else check_array("v_c_n", v_c_n, (3,))
-    a_c_n = _zeros3_like(x) if a_c_n is None else check_array("a_c_n", a_c_n, (3,))
-    return x, u, v_c_n, a_c_n
+    return marine.check_inputs(x, u, v_c_n, a_c_n, CONTROL_SIZE, check)
 
 
 def rov_forces(
