@@ -15,10 +15,12 @@ try:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    # share compiled env steps between pytest-xdist workers and runs (compiling a task step takes seconds)
-    _cache = Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax"
-    jax.config.update("jax_compilation_cache_dir", str(_cache))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    # share compiled env steps between pytest-xdist workers, runs and the CLI subprocesses the tests start: the
+    # same persistent cache users get (sixdof.envs.shell.compile_cache_dir: $SIXDOF_JAX_CACHE, default
+    # ~/.cache/sixdof/jax). Cold (empty cache) the suite takes about 3x longer on the 2-core machine.
+    from sixdof.envs.shell import enable_compile_cache
+
+    enable_compile_cache()
 except ImportError:  # pragma: no cover
     pass
 
