@@ -31,6 +31,8 @@ __all__ = [
     "EffectRegistry",
     "make_effects",
     "get_path",
+    "split_index",
+    "with_element",
     "set_path",
     "effects_to_json",
 ]
@@ -108,13 +110,18 @@ def make_effects(registry: EffectRegistry, values: Mapping[str, Any] | None) -> 
 _INDEX = re.compile(r"^(\w+)\[(\d+)\]$")
 
 
+def split_index(part: str) -> tuple[str, int | None]:
+    """``"name[i]"`` -> ``("name", i)``; ``"name"`` -> ``("name", None)`` (one part of a dotted path)."""
+    m = _INDEX.match(part)
+    return (m.group(1), int(m.group(2))) if m else (part, None)
+
+
 def get_path(obj: Any, path: str) -> Any:
     """Value at a dotted ``path`` of nested params dataclasses and mappings; ``name[i]`` picks element i.
 
     A mapping level that lacks the key raises a KeyError-derived ValueError naming the path."""
     for part in path.split("."):
-        m = _INDEX.match(part)
-        key, idx = (m.group(1), int(m.group(2))) if m else (part, None)
+        key, idx = split_index(part)
         if isinstance(obj, Mapping):
             if key not in obj:
                 raise ValueError(f"no entry {key!r} in {path!r} (present: {sorted(obj)})")
@@ -135,8 +142,7 @@ def set_path(obj: Any, path: str, value: Any, default: Any = None) -> Any:
     effect, needed when only one element ``name[i]`` is set); without a default the value itself is used.
     """
     head, _, rest = path.partition(".")
-    m = _INDEX.match(head)
-    key, idx = (m.group(1), int(m.group(2))) if m else (head, None)
+    key, idx = split_index(head)
     if isinstance(obj, Mapping):
         current = obj[key] if key in obj else default
     else:
@@ -148,7 +154,7 @@ def set_path(obj: Any, path: str, value: Any, default: Any = None) -> Any:
     elif idx is not None:
         if current is None:
             raise ValueError(f"cannot set element {idx} of absent {key!r} without a default (in {path!r})")
-        new = _set_element(current, idx, value)
+        new = with_element(current, idx, value)
     else:
         new = value
     if idx is not None and rest:
@@ -160,7 +166,8 @@ def set_path(obj: Any, path: str, value: Any, default: Any = None) -> Any:
     return dataclasses.replace(obj, **{key: new})
 
 
-def _set_element(arr: Any, idx: int, value: Any) -> Any:
+def with_element(arr: Any, idx: int, value: Any) -> Any:
+    """``arr`` with element ``idx`` replaced (numpy copy, or ``.at[].set`` when either side is a JAX value)."""
     from sixdof.dynamics.backend import is_jax
 
     if is_jax(arr) or is_jax(value):

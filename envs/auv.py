@@ -64,7 +64,7 @@ from sixdof.dynamics.sensors.position import (
     position_init,
     position_step,
 )
-from sixdof.envs.common import Samples, wrap_angle
+from sixdof.envs.common import Samples, check_vehicle_name, wrap_angle
 from sixdof.envs.core import NoiseSizes, StepResult
 from sixdof.envs.marine_current import episode_current_reset, episode_current_step
 from sixdof.envs.shell import SixDofEnv, SixDofVectorEnv
@@ -298,15 +298,6 @@ def _laplace(e: Array, s: float) -> Array:
     return xp.exp(-xp.abs(e) / s)
 
 
-def _vehicle_name(overrides: dict, names: tuple) -> None:
-    """``vehicle=`` is a vehicle *name* only (this env has one, (); parameters go in ``params=``."""
-    if "vehicle" in overrides:
-        v = overrides.pop("vehicle")
-        if not (isinstance(v, str) and v in names):
-            raise ValueError(f"vehicle must be one of {list(names)} (a name); pass vehicle parameters as "
-                             f"params=<AUVParams>, got {repr(v) if isinstance(v, str) else type(v).__name__}")
-
-
 class AUVTask:
     """Functional core of the REMUS 100 tasks (see the env docstrings for the manual).
 
@@ -324,7 +315,7 @@ class AUVTask:
                  fin_tau: float = FIN_TAU, fin_rate_limit: float = FIN_RATE_LIMIT, propeller_tau: float = PROPELLER_TAU,
                  propeller_rate_limit: float = math.inf, cruise_speed: float = 1.5, target_change: bool = True,
                  sensor_noise_scale: float = 1.0, sensor_latency_steps: int = 0, **overrides: Any):
-        _vehicle_name(overrides, ("remus100", "auv"))
+        check_vehicle_name(overrides, "AUVParams", ("remus100", "auv"))
         if mode not in MODE_ACTUATORS:
             raise ValueError(f"mode must be one of {tuple(MODE_ACTUATORS)}, got {mode!r}")
         acts = MODE_ACTUATORS[mode] if actuators is None else tuple(actuators)

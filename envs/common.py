@@ -8,7 +8,7 @@ from sixdof.dynamics.backend import namespace
 
 Array = Any
 
-__all__ = ["Samples", "repeat", "scale_action", "tracking_reward", "wrap_angle"]
+__all__ = ["Samples", "repeat", "scale_action", "tracking_reward", "wrap_angle", "check_vehicle_name"]
 
 
 class Samples:
@@ -69,3 +69,13 @@ def repeat(n: int, body: Any, carry: Any) -> Any:
     for _ in range(n):
         carry = body(carry)
     return carry
+
+
+def check_vehicle_name(overrides: dict, params_type: str, names: tuple) -> None:
+    """Pop and check ``vehicle=`` from an env's kwargs: a vehicle *name* in ``names`` only; vehicle parameters
+    go in ``params=`` (a ValueError says so, naming the bad value)."""
+    if "vehicle" in overrides:
+        v = overrides.pop("vehicle")
+        if not (isinstance(v, str) and v in names):
+            raise ValueError(f"vehicle must be one of {list(names)} (a name); pass vehicle parameters as "
+                             f"params=<{params_type}>, got {repr(v) if isinstance(v, str) else type(v).__name__}")

@@ -81,7 +81,7 @@ from sixdof.dynamics.sensors.position import (
     position_init,
     position_step,
 )
-from sixdof.envs.common import Samples, tracking_reward, wrap_angle
+from sixdof.envs.common import Samples, check_vehicle_name, tracking_reward, wrap_angle
 from sixdof.envs.core import NoiseSizes, StepResult
 from sixdof.envs.marine_current import episode_current_reset, episode_current_step
 from sixdof.envs.shell import SixDofEnv, SixDofVectorEnv
@@ -251,15 +251,6 @@ def _zero_noise(n: Array, on: bool) -> Array:
     return n if on else n * 0.0
 
 
-def _vehicle_name(overrides: dict, names: tuple) -> None:
-    """``vehicle=`` is a vehicle *name* only (this env has one, (); parameters go in ``params=``."""
-    if "vehicle" in overrides:
-        v = overrides.pop("vehicle")
-        if not (isinstance(v, str) and v in names):
-            raise ValueError(f"vehicle must be one of {list(names)} (a name); pass vehicle parameters as "
-                             f"params=<ROVParams>, got {repr(v) if isinstance(v, str) else type(v).__name__}")
-
-
 class ROVTask:
     """Functional core of ``ROVStationKeep-v0`` (see :class:`ROVStationKeepEnv` for the manual)."""
 
@@ -272,7 +263,7 @@ class ROVTask:
                  thrust_rate_limit: float = T200_RATE_LIMIT, usbl_slant_range: float = 5.0,
                  usbl_rate_hz: float = USBL_RATE_HZ, usbl_latency: float = USBL_LATENCY,
                  sensor_noise_scale: float = 1.0, water_density: float = marine.RHO_SEAWATER, **overrides: Any):
-        _vehicle_name(overrides, ("bluerov2_heavy", "rov"))
+        check_vehicle_name(overrides, "ROVParams", ("bluerov2_heavy", "rov"))
         self.config = dict(control=control, dt=dt, substeps=substeps, sensor_noise=sensor_noise,
                            sensor_timing=sensor_timing, thruster_lag=thruster_lag, current=current,
                            current_speed=current_speed, current_speed_min=current_speed_min,

@@ -14,7 +14,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from sixdof.dynamics.effects import EffectRegistry, set_path
+from sixdof.dynamics.effects import EffectRegistry, set_path, split_index, with_element
 from sixdof.identify.model_data import ParamSpec
 
 __all__ = ["params_from_theta", "effect_name_of_path"]
@@ -56,15 +56,15 @@ def params_from_theta(base: Any, specs: Sequence[ParamSpec], theta: Mapping[str,
         v = s.offset + s.factor * values[s.name]
         name = effect_name_of_path(s.path)
         if name is not None:
-            key, idx = _split_index(s.path.split(".", 1)[1])
+            key, idx = split_index(s.path.split(".", 1)[1])
             if "." in key:
                 deep.append((s.path, v, registry[name].neutral_value()))
                 continue
             current = effects.get(name, registry[name].neutral_value())
-            effects[name] = v if idx is None else _with_element(current, idx, v)
+            effects[name] = v if idx is None else with_element(current, idx, v)
             touched.setdefault(name, []).append(s)
             continue
-        key, idx = _split_index(s.path)
+        key, idx = split_index(s.path)
         if "." in key:
             deep.append((s.path, v, None))
             continue
@@ -72,7 +72,7 @@ def params_from_theta(base: Any, specs: Sequence[ParamSpec], theta: Mapping[str,
             fields[key] = v
         else:
             current = fields.get(key, getattr(base, key))
-            fields[key] = _with_element(current, idx, v)
+            fields[key] = with_element(current, idx, v)
     if not keep_neutral:
         for name, ss in touched.items():
             try:
@@ -98,23 +98,3 @@ def params_from_theta(base: Any, specs: Sequence[ParamSpec], theta: Mapping[str,
     for path, v, default in deep:
         p = set_path(p, path, v, default=default)
     return p
-
-
-def _split_index(part: str) -> tuple[str, int | None]:
-    if part.endswith("]") and "[" in part:
-        k, i = part[:-1].split("[", 1)
-        return k, int(i)
-    return part, None
-
-
-def _with_element(arr: Any, idx: int, value: Any) -> Any:
-    """``arr`` with element ``idx`` replaced (numpy copy, or ``.at[].set`` when either side is a JAX value)."""
-    from sixdof.dynamics.backend import is_jax
-
-    if is_jax(arr) or is_jax(value):
-        import jax.numpy as jnp
-
-        return jnp.asarray(arr).at[idx].set(value)
-    a = np.array(arr, dtype=np.float64)
-    a[idx] = float(value)
-    return a
