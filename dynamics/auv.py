@@ -11,6 +11,10 @@ eq. 10.1 with eq. 3.63, 6.43 and 4.6), assembled by :func:`sixdof.dynamics.marin
   full (destabilising) Munk moment. Fossen's remus100 zeroes those C_A entries and uses calibrated fin lift
   coefficients 0.5/0.7 per rad; with the Munk moment kept we use Prestero's fin lift slope 3.12 per rad
   and the local angle of attack, which damp it: the straight cruise is dynamically stable (see below).
+  The Munk part of C_A (:func:`munk_coupling`) is scaled by the ``munk_moment_scale`` effect (1 = full, 0 =
+  Fossen's remus100). Checked against the published REMUS field figures in tests/test_remus_published.py
+  (Prestero 2001 sea trial: about 10 deg/s at 4 deg rudder and 1.54 m/s; this model with Prestero's 1.33 m
+  hull: 8.5 deg/s, the default 1.6 m hull: 6.6 deg/s; without the Munk moment it turns 2-3x slower).
 * ``D(nu_r) nu_r`` (hull, all dissipative or work-free by construction):
   low-speed linear damping ``D_lin`` (Fossen's time constants; surge/sway/heave fade as exp(-3 U_r)),
   quadratic roll damping (Prestero), hull lift and drag at the centre of pressure (Fossen's forceLiftDrag,
@@ -40,9 +44,10 @@ model to ``|delta| <= delta_max`` and ``|n| <= n_max``. Sign conventions (Fossen
 
 Identifiable effects: ``AUVParams.effects`` (name -> array, :data:`~sixdof.dynamics.marine_effects.AUV_EFFECTS`,
 absent = neutral and free), applied here: constants (buoyancy_offset, cg/cb_offset, added_mass_scale,
-damping_*_scale, hull_lift_scale, fin_effectiveness) in :func:`auv_constants`, the controls (saturation, then
-fin dead_band and propeller_factor as sqrt(k) n) in :func:`control_inputs`, current_ned added to the caller's
-current. :func:`auv_step` computes the constants once per call (or takes ``consts``) for all stages/substeps.
+damping_*_scale, hull_lift_scale, fin_effectiveness, munk_moment_scale) in :func:`auv_constants`, the controls
+(saturation, then fin dead_band and propeller_factor as sqrt(k) n) in :func:`control_inputs`, current_ned added
+to the caller's current. :func:`auv_step` computes the constants once per call (or takes ``consts``) for all
+stages/substeps.
 
 State (13): ``[x_n, y_n, z_n (m, NED), q_w, q_x, q_y, q_z, u, v, w (m/s, body, earth-relative), p, q, r
 (rad/s, body)]``. Ocean current: NED velocity ``v_c_n`` [m/s] and its time derivative ``a_c_n`` [m/s^2]
@@ -108,12 +113,14 @@ __all__ = [
     "AUV_EFFECTS",
     "REMUS100Params",
     "remus100",
+    "hull_params",
     "spheroid_added_mass",
     "rigid_body_mass_matrix",
     "added_mass_matrix",
     "mass_matrix",
     "saturate",
     "auv_constants",
+    "munk_coupling",
     "control_inputs",
     "auv_forces",
     "auv_derivative",
@@ -199,9 +206,10 @@ def spheroid_added_mass(rho: float, a: float, b: float, r44: float = R44) -> np.
 ADDED_MASS = spheroid_added_mass(RHO, SEMI_A, SEMI_B)  # 6x6; diag ~ (0.86, 30.3, 30.3, 0.035, 3.59, 3.59)
 
 
-def _default_linear_damping() -> np.ndarray:
-    M = np.asarray(marine.rigid_body_mass_matrix(MASS, np.array(R_G), np.diag(INERTIA_DIAG))) + ADDED_MASS
-    W_bg = MASS * G * (R_G[2] - R_B[2])  # N m, metacentric restoring W (z_g - z_b)
+def _default_linear_damping(mass: float = MASS, inertia_diag: Any = INERTIA_DIAG,
+                            added_mass: np.ndarray = ADDED_MASS) -> np.ndarray:
+    M = np.asarray(marine.rigid_body_mass_matrix(mass, np.array(R_G), np.diag(inertia_diag))) + added_mass
+    W_bg = mass * G * (R_G[2] - R_B[2])  # N m, metacentric restoring W (z_g - z_b)
     w4 = math.sqrt(W_bg / M[3, 3])  # rad/s, roll natural frequency
     w5 = math.sqrt(W_bg / M[4, 4])  # rad/s, pitch natural frequency
     return np.array(
@@ -351,6 +359,30 @@ def remus100() -> AUVParams:
     return AUVParams()
 
 
+def hull_params(length: float, diameter: float, params: AUVParams | None = None) -> AUVParams:
+    """``params`` (default: REMUS 100) with the hull of another length L and diameter D [m], every hull term
+    derived from (L, D) exactly as the defaults are from (1.6 m, 0.19 m): Fossen's spheroid (semi-axes scaled
+    by 1.0096), neutral buoyancy m = rho V, uniform-spheroid inertia, Lamb's added mass, the time-constant
+    linear damping, planform S = 0.7 L D with its lift slope, C_D0 and induced drag, fins at x = -a.
+    Fins, propeller, CG height and effects are kept. ``hull_params(1.6, 0.19)`` equals ``remus100()``; used to
+    compare with REMUS data of other lengths (Prestero 2001: L = 1.33 m, D = 0.191 m)."""
+    p = AUVParams() if params is None else params
+    a, b = _SCALE * length / 2, _SCALE * diameter / 2
+    volume = 4.0 / 3.0 * math.pi * a * b**2
+    mass = p.rho * volume
+    inertia = (0.4 * mass * b**2, 0.2 * mass * (a**2 + b**2), 0.2 * mass * (a**2 + b**2))
+    M_A = spheroid_added_mass(p.rho, a, b)
+    area = 0.7 * length * diameter
+    ar = diameter**2 / area
+    return dataclasses.replace(  # type: ignore[type-var]  # AUVParams is a params dataclass
+        p, mass=mass, volume=volume, I_g=np.diag(inertia), M_A=M_A, length=length, diameter=diameter,
+        D_lin=_default_linear_damping(mass, inertia, M_A), hull_area=area,
+        hull_cd0=0.42 * math.pi * b**2 / area,
+        hull_cl_alpha=math.pi * ar / (1.0 + math.sqrt(1.0 + (ar / 2.0) ** 2)),
+        hull_cd_induced=1.0 / (math.pi * OSWALD * ar),
+        r_rudder=np.array([-a, 0.0, 0.0]), r_stern=np.array([-a, 0.0, 0.0]))
+
+
 # --- model terms ---------------------------------------------------------------------------------------------
 
 
@@ -393,11 +425,13 @@ class AUVConstants(NamedTuple):
     hull_cd0: Array  # -
     hull_cl_alpha: Array  # 1/rad
     fin_lift: Any  # None or (2,) lift scales of the rudder and stern-plane pairs
+    munk: Any = None  # None or () scale s of the Munk part of C_A (munk_moment_scale; None = 1, free)
 
 
 def auv_constants(params: AUVParams, xp: Any = None) -> AUVConstants:
     """M, M^-1, W, B, r_g, r_b and the hull coefficients of ``params`` with the effects of ``params.effects``
-    (buoyancy_offset, cg/cb_offset, added_mass_scale, damping_*_scale, hull_lift_scale, fin_effectiveness)."""
+    (buoyancy_offset, cg/cb_offset, added_mass_scale, damping_*_scale, hull_lift_scale, fin_effectiveness,
+    munk_moment_scale)."""
     xp = namespace(params) if xp is None else xp
     eff = effects_of(params)
     M_RB, M_A, r_g, r_b = _mass_terms(params, xp)
@@ -414,8 +448,36 @@ def auv_constants(params: AUVParams, xp: Any = None) -> AUVConstants:
     if "buoyancy_offset" in eff:
         B = B + eff["buoyancy_offset"]
     fin = xp.asarray(eff["fin_effectiveness"]) if "fin_effectiveness" in eff else None
+    munk = eff["munk_moment_scale"] if "munk_moment_scale" in eff else None
     return AUVConstants(M_RB, M_A, xp.linalg.inv(M_RB + M_A), params.W, B, r_g, r_b, D_lin, D_quad, cd_c, cd0,
-                        cla, fin)
+                        cla, fin, munk)
+
+
+def munk_coupling(M_A: Array, nu_r: Array) -> Array:
+    """The Munk part of C_A(nu_r) nu_r [N, N m] (Fossen 2021 Theorem 3.2, eq. 3.63, left-hand side sign).
+
+    With a = M_A11 v_r + M_A12 omega_r (M_A symmetrised) Theorem 3.2 gives C_A = [[0, -S(a)], [-S(a), -S(b)]].
+    The Munk part is the pitch and yaw rows of the lower-left -S(a) (moments from the linear relative
+    velocity) and, so that C_A stays skew-symmetric, their transposes: the pitch/yaw columns of the
+    upper-right -S(a) (forces from q and r)::
+
+        munk = [omega' x a ; 0, (v_r x a)_y, (v_r x a)_z],   omega' = (0, q, r)
+
+    For a diagonal M_A = diag(A11, ..., A66) the moments are the Munk moments M = (A11 - A33) u w and
+    N = (A22 - A11) u v (left-hand side; on the right-hand side they turn the hull broadside to the flow) and
+    the forces (A33 w q - A22 v r, -A11 u r, A11 u q). These are exactly the eight C_A entries Fossen's MSS
+    remus100.m sets to zero (C_A(5,1), (5,3), (6,1), (6,2) and their transposes, 1-based). The roll row and
+    -S(b) are not part of it. ``nu_r^T munk = 0``: the part does no work, so scaling it keeps the model passive.
+    ``munk_moment_scale`` s replaces C_A(nu_r) nu_r by C_A(nu_r) nu_r - (1 - s) munk.
+    """
+    xp = namespace(M_A, nu_r)
+    M = 0.5 * (M_A + M_A.T)
+    v, w = nu_r[:3], nu_r[3:]
+    a = M[:3, :3] @ v + M[:3, 3:] @ w
+    zero = xp.zeros_like(v[0])
+    force = _cross(xp, xp.stack([zero, w[1], w[2]]), a)
+    moment = _cross(xp, v, a)
+    return xp.concatenate([force, xp.stack([zero, moment[1], moment[2]])])
 
 
 def saturate(u: Array, params: AUVParams) -> Array:
@@ -585,9 +647,11 @@ def _terms(x: Array, u: Array, params: AUVParams, v_c_n: Array, a_c_n: Array, c:
 def _derivative_consts(x: Array, u: Array, params: AUVParams, v_c_n: Array, a_c_n: Array,
                        c: AUVConstants) -> Array:
     t = _terms(x, u, params, v_c_n, a_c_n, c)
+    tau = t["tau_fins"] + t["tau_prop"]
+    if c.munk is not None:  # munk_moment_scale s: C_A nu_r -> C_A nu_r - (1 - s) munk (moved to the right side)
+        tau = tau + (1.0 - c.munk) * munk_coupling(c.M_A, t["nu_r"])
     return marine.marine_derivative(
-        x, t["tau_fins"] + t["tau_prop"], c.M_RB, c.M_A, t["damping"], t["restoring"], t["nu_c"], t["nu_c_dot"],
-        c.M_inv,
+        x, tau, c.M_RB, c.M_A, t["damping"], t["restoring"], t["nu_c"], t["nu_c_dot"], c.M_inv,
     )
 
 
@@ -602,7 +666,8 @@ def auv_forces(x: Array, u: Array, params: AUVParams, v_c_n: Array | None = None
 
     Keys: ``tau_fins`` (= ``tau_rudder`` + ``tau_stern``), ``tau_prop`` (thrust, roll moment), ``damping``
     (hull D(nu_r) nu_r = ``linear_damping`` - ``hull_lift_drag`` - ``crossflow``; resisting sign),
-    ``restoring`` (g(eta)), ``coriolis_rb`` (C_RB(nu) nu), ``coriolis_a`` (C_A(nu_r) nu_r), ``nu_r`` (6),
+    ``restoring`` (g(eta)), ``coriolis_rb`` (C_RB(nu) nu), ``coriolis_a`` (C_A(nu_r) nu_r, its Munk part
+    :func:`munk_coupling` scaled by the ``munk_moment_scale`` effect), ``nu_r`` (6),
     ``u_sat`` (3, saturated controls after the actuator effects) and ``nu_dot`` (6, body accelerations for a
     steady current, a_c_n = 0).
     ``M nu_dot = tau_fins + tau_prop - coriolis_rb - coriolis_a - damping - restoring + M_A nu_c_dot``.
@@ -614,6 +679,8 @@ def auv_forces(x: Array, u: Array, params: AUVParams, v_c_n: Array | None = None
     nu = x[7:13]
     c_rb = marine.coriolis_from_mass(c.M_RB, nu) @ nu
     c_a = marine.coriolis_from_mass(c.M_A, t["nu_r"]) @ t["nu_r"]
+    if c.munk is not None:
+        c_a = c_a - (1.0 - c.munk) * munk_coupling(c.M_A, t["nu_r"])
     rhs = t["tau_fins"] + t["tau_prop"] - c_rb - c_a - t["damping"] - t["restoring"] + c.M_A @ t["nu_c_dot"]
     out = {k: t[k] for k in ("tau_fins", "tau_rudder", "tau_stern", "tau_prop", "damping", "linear_damping",
                               "hull_lift_drag", "crossflow", "restoring", "nu_r", "u_sat")}

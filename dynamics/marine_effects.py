@@ -12,7 +12,8 @@ Where each effect acts:
   ``rov_constants`` / ``auv_constants``): ``current_ned`` (added to the ``v_c_n`` argument: callers pass
   only their *own* current), ``buoyancy_offset``, ``cg_offset``, ``cb_offset``, ``added_mass_scale``,
   ``damping_linear_scale``, ``damping_quadratic_scale`` and the actuator effects ``dead_band``,
-  ``thrust_factor`` (ROV), ``fin_effectiveness``, ``propeller_factor`` (AUV), ``hull_lift_scale`` (AUV).
+  ``thrust_factor`` (ROV), ``fin_effectiveness``, ``propeller_factor`` (AUV), ``hull_lift_scale`` (AUV),
+  ``munk_moment_scale`` (AUV; scales the Munk part of C_A(nu_r), :func:`sixdof.dynamics.auv.munk_coupling`).
   The actuator effects are folded into the derivative: callers pass the raw actuator outputs (ROV thruster
   forces [N], AUV [rudder rad, stern planes rad, propeller rpm]); the model saturates them and then applies
   :func:`apply_actuator_effects` (never call it before the derivative as well).
@@ -179,10 +180,14 @@ AUV_EFFECTS = EffectRegistry("auv", _COMMON + (
                "sqrt(k) (thrust ~ n^2, Fossen 2021 eq. 9.2)", apply_actuator_effects),
     EffectSpec("hull_lift_scale", (), "1", 1.0, "hull lift scale: hull_cl_alpha -> s hull_cl_alpha (lift and "
                "induced drag at r_cp; the term that opposes the Munk moment)", _scale),
+    EffectSpec("munk_moment_scale", (), "1", 1.0, "Munk moment scale: the pitch/yaw rows of the lower-left block "
+               "-S(a) of C_A(nu_r) (Munk moments (A33-A11) u w, (A11-A22) u v) and their skew partners in the "
+               "upper-right block (the forces from q, r) times s; C_A stays skew-symmetric (work-free); s = 0 is "
+               "Fossen's remus100 C_A (sixdof.dynamics.auv.munk_coupling)", _scale),
 ))
 
 _NONNEGATIVE = ("added_mass_scale", "damping_linear_scale", "damping_quadratic_scale", "dead_band",
-                "thrust_factor", "fin_effectiveness", "propeller_factor", "hull_lift_scale")
+                "thrust_factor", "fin_effectiveness", "propeller_factor", "hull_lift_scale", "munk_moment_scale")
 
 
 def check_marine_effects(registry: EffectRegistry, effects: Mapping[str, Any]) -> None:

@@ -783,8 +783,9 @@ _ARGS = """
             neutral) act in the env exactly as in :func:`sixdof.dynamics.auv.auv_step`: ``current_ned`` [m/s,
             NED] added to the env's current (also with current=False), ``buoyancy_offset`` [N], ``cg_offset`` /
             ``cb_offset`` [m, FRD], ``added_mass_scale``, ``damping_linear_scale``, ``damping_quadratic_scale``
-            (D_quad, cross-flow and hull drag), ``hull_lift_scale``, ``fin_effectiveness`` (2: rudder,
-            stern-plane lift), ``dead_band`` [rad] on the fins and ``propeller_factor`` (thrust factor k, as
+            (D_quad, cross-flow and hull drag), ``hull_lift_scale``, ``munk_moment_scale`` (the Munk part of
+            C_A, :func:`sixdof.dynamics.auv.munk_coupling`), ``fin_effectiveness`` (2: rudder, stern-plane lift),
+            ``dead_band`` [rad] on the fins and ``propeller_factor`` (thrust factor k, as
             shaft speed sqrt(k) n); on the sensors ``velocity_bias`` [m/s, FRD] on the DVL channels and
             ``sensor_delay`` [s] (every measurement-derived observation delayed, interpolated between steps).
         randomize: domain randomisation {{dotted path: relative half-range r}}; each reset scales the value by

@@ -96,6 +96,20 @@ def test_default_parameters_match_sources():
     np.testing.assert_allclose(np.asarray(auv.mass_matrix(p)), np.asarray(auv.mass_matrix(p)).T, atol=0)
 
 
+def test_hull_params_rederive_the_defaults_and_scale_like_a_spheroid():
+    """hull_params(1.6, 0.19) is the default vehicle field by field; another hull scales as a spheroid:
+    volume ~ L D^2, the Munk lever of the fins x = -a ~ L, W = B."""
+    p, q = auv.remus100(), auv.hull_params(1.6, 0.19)
+    for f in dataclasses.fields(p):
+        if f.name != "effects":
+            np.testing.assert_array_equal(np.asarray(getattr(q, f.name)), np.asarray(getattr(p, f.name)), f.name)
+    h = auv.hull_params(1.33, 0.191)
+    assert h.volume / p.volume == pytest.approx(1.33 * 0.191**2 / (1.6 * 0.19**2), rel=1e-12)
+    assert h.r_rudder[0] / p.r_rudder[0] == pytest.approx(1.33 / 1.6, rel=1e-12)
+    assert abs(h.W - h.B) < 1e-9 * h.W and h.fin_cl_alpha == p.fin_cl_alpha
+    h.validate()
+
+
 # --- 1. structure ---------------------------------------------------------------------------------------------
 
 

@@ -6,6 +6,12 @@ rollout flies the env's tuned PID with seeded action perturbations for 1000 step
 seed + episode number) and records the privileged state ``info["state"]``, the observation and the reward;
 every 5th step is stored. The test replays the same rollouts and requires agreement to 1e-9 (relative to
 the signal's scale).
+
+Bit-level agreement holds only for the same numerical libraries: the rollouts cast actions and observations
+to float32, so a one-ulp difference of a numpy/JAX release (seen: numpy 2.4.6 against the release the file
+was first written with) can flip a float32 rounding and shows as ~1e-8 after 1000 closed-loop steps. The
+file records the versions it was written with (``meta|versions``; regenerated from 90fd971's code under the
+versions CI installs); with other versions the tolerance is 1e-6.
 """
 
 from __future__ import annotations
@@ -65,6 +71,21 @@ def rollout(env_id: str, backend: str, seed: int, steps: int = STEPS) -> dict[st
     return {"state": np.stack(states), "obs": np.stack(observations), "reward": np.asarray(rewards)}
 
 
+def versions() -> str:
+    """The numerical library versions a bit-level comparison depends on."""
+    import platform
+
+    import scipy
+
+    try:
+        import jax
+
+        jv = jax.__version__
+    except ImportError:  # pragma: no cover - jax is a dependency
+        jv = "none"
+    return f"numpy {np.__version__}; jax {jv}; scipy {scipy.__version__}; python {platform.python_version()}"
+
+
 def _key(env_id: str, backend: str) -> str:
     return f"{env_id}|{backend}"
 
@@ -74,13 +95,14 @@ def test_trajectory_matches_reference(env_id: str, backend: str, seed: int) -> N
     if backend == "jax":
         pytest.importorskip("jax")
     ref = np.load(DATA)
+    tol = 1e-9 if "meta|versions" in ref.files and str(ref["meta|versions"]) == versions() else 1e-6
     got = rollout(env_id, backend, seed)
     for name in ("state", "obs", "reward"):
         want = ref[f"{_key(env_id, backend)}|{name}"]
         assert got[name].shape == want.shape, name
         scale = np.maximum(np.max(np.abs(want), axis=0), 1e-3)
         err = np.max(np.abs(got[name] - want) / scale)
-        assert err < 1e-9, f"{env_id} ({backend}) {name}: max relative deviation {err:.3g}"
+        assert err < tol, f"{env_id} ({backend}) {name}: max relative deviation {err:.3g} (tolerance {tol:g})"
 
 
 if __name__ == "__main__":  # regenerate (only on purpose: the file pins the physics)
@@ -95,6 +117,7 @@ if __name__ == "__main__":  # regenerate (only on purpose: the file pins the phy
         for name, v in ro.items():
             out[f"{_key(env_id, backend)}|{name}"] = v
         print(env_id, backend, {k: v.shape for k, v in ro.items()}, flush=True)
+    out["meta|versions"] = np.array(versions())
     DATA.parent.mkdir(exist_ok=True)
     np.savez_compressed(DATA, **out)
     print("wrote", DATA)
