@@ -32,6 +32,25 @@ An effect whose fitted parameter sits at one of its bounds is not a finding: the
 The last lines for each diagnosed log (and the top of its report.md) are a plain verdict built from the
 report (:func:`sixdof.identify.report.verdict`) with its caveats.
 
+Flight-to-flight variation (quads): with >= 3 baseline logs the calibration measures how much every candidate
+effect varies between the known-good flights, with each flight's own mass change fitted as a per-flight
+nuisance (payload, battery mass and state: :func:`sixdof.identify.calibrated.default_nuisance`); a diagnosed
+change is a finding only beyond ``3`` standard errors of that spread (report: ``confidence`` per effect, the
+nuisance's shift under ``nuisance``). ``--pool`` also diagnoses the logs of each directory together (the
+CrazyPAD layout: one directory per condition): one pooled report per directory with >= 2 usable logs in
+``DIR/pooled__<directory name>/report.{json,md}``, the per-flight mass fitted per log and the shared change
+tested against the spread's standard error over that many flights (std sqrt(1/n + 1/n_baseline)), so a
+shift that is consistent over the flights but below 3 sigma in each becomes a finding with its confidence;
+its verdict line comes after the per-log ones. Effect selection: the greedy add-best-effect loop, then a
+search over every set of up to three of the best-screened effects (``selection_search`` in report.json; the
+verdict says when the two disagree).
+
+Marine fit (``--fit``): ``simulation`` (default; :mod:`sixdof.identify.marine_sim_model`) simulates every 5 s
+window of a log from its measured start with the vehicle's step and compares body velocity, rates, roll, pitch
+and depth; the calibration fits the structural coefficients first (fin pairs, propeller, hull lift, Munk
+moment, damping, added mass, delay). ``equation`` fits the body acceleration of the derivative to the
+differentiated measured velocity. A ``--calibration`` file brings its own.
+
 Vehicles: ``crazyflie`` (CrazyPAD / Bitcraze uSD motor logs), ``px4`` (ULog multirotor), ``quad`` (full-state
 quadcopter logs, Crazyflie 2.x nominal, CSV/Parquet with the columns of
 :data:`sixdof.identify.quad_logs.QUAD_STATE_COLUMNS`: x..qz, vx..vz ENU, p, q, r FLU, w1..w4 rad/s, vbat V;
@@ -56,8 +75,8 @@ from typing import Any
 VEHICLES = ("crazyflie", "px4", "quad", "auv", "rov")
 USAGE = ("python -m sixdof.identify --vehicle {crazyflie,px4,quad,auv,rov} --out DIR\n"
          "       (--baseline LOG [LOG ...] | --calibration FILE) [--] [LOG_TO_DIAGNOSE ...]\n"
-         "       [--max-nrmse X] [--force] [--loo] [--max-effects N] [--folds K] [--min-improvement F]\n"
-         "       [--no-plots] [--quiet] [--verbose]")
+         "       [--fit {simulation,equation}] [--max-nrmse X] [--force] [--loo] [--max-effects N] [--folds K] [--min-improvement F]\n"
+         "       [--pool] [--no-plots] [--quiet] [--verbose]")
 #: goodness-of-fit gate defaults (see sixdof.identify.report.MAX_NRMSE)
 from sixdof.identify.report import MAX_NRMSE  # noqa: E402
 _LOG_EXT = (".bin", ".ulg", ".ulog", ".csv", ".parquet")
@@ -139,8 +158,9 @@ def split_logs(argv: list[str]) -> tuple[list[str], list[str], list[str]]:
     return b, d, rest
 
 
-def _prepare(vehicle: str, path: str, progress: _Progress):
-    """(ModelData, model or None) for one log, or raise ValueError with a one-line reason."""
+def _prepare(vehicle: str, path: str, progress: _Progress, fit: str = "simulation"):
+    """(ModelData, model or None) for one log, or raise ValueError with a one-line reason; marine logs as
+    simulation windows (``fit`` "simulation") or for the equation-error model ("equation")."""
     from sixdof.identify.quad_logs import crazyflie_data, px4_data, px4_model
     from sixdof.identify.logs import load_log
 
@@ -154,7 +174,12 @@ def _prepare(vehicle: str, path: str, progress: _Progress):
     if vehicle in ("auv", "rov"):
         from sixdof.identify.marine_logs import marine_log_data
 
-        return marine_log_data(log, vehicle), None
+        md = marine_log_data(log, vehicle)
+        if fit == "simulation":
+            from sixdof.identify.marine_sim_model import sim_data_from
+
+            md = sim_data_from(md)
+        return md, None
     model = px4_model(log)
     return px4_data(log, model=model), model
 
@@ -176,12 +201,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vehicle", required=True, choices=VEHICLES)
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--calibration", help="use this calibrated.json instead of calibrating on --baseline")
+    ap.add_argument("--fit", choices=("simulation", "equation"), default="simulation",
+                    help="marine vehicles: simulation error over 5 s windows (default) or equation error on the "
+                         "differentiated velocity; a --calibration file brings its own")
     ap.add_argument("--max-effects", type=int, default=5)
     ap.add_argument("--folds", type=int, default=4)
     ap.add_argument("--min-improvement", type=float, default=0.02, help="relative held-out cost reduction")
     ap.add_argument("--loo", action="store_true",
                     help="also diagnose each baseline log against a calibration on the other baseline logs "
                          "(controls: what the loop reports on known-good flights); written to DIR/controls/")
+    ap.add_argument("--pool", action="store_true",
+                    help="also diagnose the logs of each directory together (one condition per directory): a pooled "
+                         "report per directory in DIR/pooled__<name>/ with the confidence of a consistent shift")
     ap.add_argument("--max-nrmse", type=float, default=None,
                     help="goodness-of-fit gate: largest held-out NRMSE any channel of the baseline calibration may "
                          "keep (default per vehicle: " + ", ".join(f"{k} {v:g}" for k, v in MAX_NRMSE.items()) + ")")
@@ -197,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     prog = _Progress(args.quiet)
     from sixdof.identify.calibrated import calibrate, diagnose, load_calibration, save_calibration
     from sixdof.identify.calibrated import make_model
-    from sixdof.identify.loop import LoopConfig
+    from sixdof.identify.loop import LoopConfig, report_extra
     from sixdof.identify.report import build_report, goodness_of_fit, verdict, write_report
 
     out = Path(args.out)
@@ -222,16 +253,18 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         prog(f"using calibration {args.calibration} ({', '.join(cal.effect_keys) or 'no effects'})")
         cal_model = cal.model()
+        fit = str(cal.model_config.get("fit", "equation"))
     else:
         if not baseline:
             sys.stderr.write("error: give --baseline LOGS (known-good flights) or --calibration FILE\n")
             return 2
         parts = []
         model = None
+        fit = args.fit
         for k, path in enumerate(baseline, 1):
             prog(f"baseline {k}/{len(baseline)}: reading {path}")
             try:
-                d, m = _prepare(args.vehicle, path, prog)
+                d, m = _prepare(args.vehicle, path, prog, fit)
             except (ValueError, OSError) as exc:
                 reason = _one_line(exc)
                 unusable.append({"file": path, "reason": reason, "role": "baseline"})
@@ -242,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         if not parts:
             sys.stderr.write(f"error: none of the {len(baseline)} baseline log(s) is usable\n")
             return 2
-        model = model or make_model(args.vehicle)
+        model = model or make_model(args.vehicle, {"fit": fit} if args.vehicle in ("auv", "rov") else None)
         prog(f"calibrating on {len(parts)} baseline log(s), {sum(p.duration for p in parts):.1f} s airborne")
         t0 = time.perf_counter()
         cal, res = calibrate(model, parts, cfg)
@@ -289,28 +322,31 @@ def main(argv: list[str] | None = None) -> int:
                 others = [p for j, p in enumerate(parts) if j != k]
                 name = Path(parts[k].sources[0]["file"]).stem if parts[k].sources else f"log{k}"
                 prog(f"control {k + 1}/{len(parts)}: {name} against a calibration on the other {len(others)}")
-                m_k = make_model(args.vehicle, cal.model_config) if args.vehicle == "px4" else make_model(args.vehicle)
+                m_k = make_model(args.vehicle, cal.model_config) if args.vehicle in ("px4", "auv", "rov") \
+                    else make_model(args.vehicle)
                 cal_k, _ = calibrate(m_k, others, cfg)
                 res_k = diagnose(cal_k, parts[k], cfg, model=m_k)
                 rep_k = build_report(res_k, vehicle=args.vehicle, role="diagnosis", calibration=cal_k,
-                                     runtime_s=time.perf_counter() - t0, extra={"control": True})
+                                     runtime_s=time.perf_counter() - t0, extra={**report_extra(res_k), "control": True})
                 write_report(rep_k, out / "controls" / name, res_k, plots=not args.no_plots)
                 prog(f"  -> control {name}: " + ("; ".join(_effect_brief(e) for e in rep_k["effects"]) or "no effect"))
                 controls.append({"file": parts[k].sources[0]["file"] if parts[k].sources else name,
                                  "effects": rep_k["effects"], "error_before": rep_k["error_before"]["overall"],
                                  "error_after": rep_k["error_after"]["overall"],
                                  "unexplained": rep_k["unexplained"]["statement"],
-                                 "dominant_frequency_hz": rep_k["unexplained"]["dominant_frequency_hz"]})
+                                 "dominant_frequency_hz": rep_k["unexplained"]["dominant_frequency_hz"],
+                                 "verdict": rep_k.get("verdict"), "nuisance": rep_k.get("nuisance")})
 
     # ---- diagnosis
     summaries: list[dict[str, Any]] = []
     reports = []
     verdict_lines: list[str] = []
+    pool_data: dict[str, list[tuple[str, Any]]] = {}
     for k, path in enumerate(diagnose_logs, 1):
         prog(f"diagnose {k}/{len(diagnose_logs)}: {path}")
         t0 = time.perf_counter()
         try:
-            d, m = _prepare(args.vehicle, path, prog)
+            d, m = _prepare(args.vehicle, path, prog, fit)
         except (ValueError, OSError) as exc:
             reason = _one_line(exc)
             unusable.append({"file": path, "reason": reason, "role": "diagnose"})
@@ -330,8 +366,10 @@ def main(argv: list[str] | None = None) -> int:
                 continue
         res = diagnose(cal, d, cfg, model=cal_model)
         dt = time.perf_counter() - t0
+        pool_data.setdefault(str(Path(path).parent), []).append((path, d))
         rep = build_report(res, vehicle=args.vehicle, role="diagnosis", calibration=cal, runtime_s=dt,
-                           extra={"gate": gate} if gate is not None and not gate["passed"] else None)
+                           extra={**report_extra(res), **({"gate": gate} if gate is not None and not gate["passed"]
+                                                          else {})})
         if gate is not None and not gate["passed"]:
             rep["verdict"] = verdict(rep)
         sub = out / Path(path).stem if len(diagnose_logs) > 1 else out
@@ -356,10 +394,33 @@ def main(argv: list[str] | None = None) -> int:
                           "unexplained": rep["unexplained"]["statement"],
                           "dominant_frequency_hz": rep["unexplained"]["dominant_frequency_hz"], "runtime_s": dt,
                           "runtime_with_report_s": dt_total, "best_rejected_candidate": rep.get("best_rejected_candidate")})
+    pooled: list[dict[str, Any]] = []
+    if args.pool:  # ---- pooled diagnosis: the usable logs of each directory together
+        for folder, items in pool_data.items():
+            if len(items) < 2:
+                continue
+            t0 = time.perf_counter()
+            name = Path(folder).name or "logs"
+            prog(f"pooled diagnosis of {len(items)} logs in {folder}")
+            res = diagnose(cal, [d for _, d in items], cfg, model=cal_model)
+            dt = time.perf_counter() - t0
+            rep = build_report(res, vehicle=args.vehicle, role="diagnosis", calibration=cal, runtime_s=dt,
+                               extra={**report_extra(res), "pooled": {"directory": folder, "n_flights": len(items),
+                                                                      "files": [p_ for p_, _ in items]},
+                                      **({"gate": gate} if gate is not None and not gate["passed"] else {})})
+            sub = out / f"pooled__{name}"
+            write_report(rep, sub, res, plots=not args.no_plots)
+            prog(f"  -> pooled {name}: " + ("; ".join(_effect_brief(e) for e in rep["effects"]) or "no effect")
+                 + f" ({dt:.1f} s)")
+            verdict_lines.append(f"verdict for {name} (pooled, {len(items)} flights): {rep['verdict']['sentence']}")
+            verdict_lines += [f"  caveat: {c}" for c in rep["verdict"]["caveats"]]
+            pooled.append({"directory": folder, "files": [p_ for p_, _ in items], "report": str(sub / "report.json"),
+                           "effects": rep["effects"], "verdict": rep["verdict"], "nuisance": rep.get("nuisance"),
+                           "runtime_s": dt})
     if len(diagnose_logs) > 1 or (not diagnose_logs and (unusable or controls)):
         summary = {"schema": "sixdof.identify.summary/1", "vehicle": args.vehicle, "calibration": cal.source,
                    "baseline": cal.baseline.get("files", []), "calibration_effects": cal.effect_keys,
-                   "logs": summaries, "controls": controls, "unusable": unusable,
+                   "logs": summaries, "controls": controls, "unusable": unusable, "pooled": pooled,
                    "runtime_s": time.perf_counter() - t_all}
         from sixdof.identify.calibrated import _jsonable
 

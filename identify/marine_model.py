@@ -46,7 +46,8 @@ class MarineModel(GreyBoxModel):
     ``actuator_dead_zone`` (dead_zone -> ``dead_band``: ROV thruster force [N], AUV fins [rad]),
     ``velocity_sensor_bias`` (DVL bias u, v, w [m/s]), ``sensor_delay`` [s], ``thruster_loss`` (ROV:
     thrust_factor_i -> ``thrust_factor[i-1]``, i 1-based; AUV: thrust_factor_1 -> ``propeller_factor``), AUV
-    only: ``fin_effectiveness@rudder`` / ``@stern`` (lift scale of a fin pair) and ``hull_lift_mismatch``.
+    only: ``fin_effectiveness@rudder`` / ``@stern`` (lift scale of a fin pair), ``hull_lift_mismatch`` and
+    ``munk_moment_mismatch`` (``munk_moment_scale``); ``mass_change`` [kg] (path ``mass``, weight included).
     """
 
     kind = "marine"
@@ -108,6 +109,14 @@ class MarineModel(GreyBoxModel):
                                    f"lift of the {fin} pair relative to nominal", f"effects.fin_effectiveness[{j}]"))
             S.append(ParamSpec("hull_lift_scale", "1", 1.0, 0.0, 5.0, 0.1, "hull lift slope relative to nominal",
                                "effects.hull_lift_scale"))
+            S.append(ParamSpec("munk_moment_scale", "1", 1.0, 0.0, 3.0, 0.1,
+                               "Munk moment (destabilising added-mass Coriolis terms) relative to nominal",
+                               "effects.munk_moment_scale"))
+        m0 = float(self.params.mass)
+        # a mass change (payload, flooding) also changes the weight W = m g: with buoyancy_offset it separates
+        # by the inertia it adds
+        S.append(ParamSpec("mass_change", "kg", 0.0, -0.3 * m0, 0.3 * m0, 0.01 * m0, "mass change (payload, flooding)",
+                           "mass", 1.0, m0))
         self.specs = S
         E: dict[str, Effect] = {}
 
@@ -144,6 +153,9 @@ class MarineModel(GreyBoxModel):
                     f"{fin} pair lift differs from nominal (damage, fouling, stall)", {"fin": fin})
             add("hull_lift_mismatch", "hull_lift_mismatch", ("hull_lift_scale",),
                 "hull lift differs from nominal (appendages, trim)")
+            add("munk_moment_mismatch", "munk_moment_mismatch", ("munk_moment_scale",),
+                "Munk moment differs from nominal (hull shape, added mass)")
+        add("mass_change", "mass_change", ("mass_change",), "mass differs from nominal (payload, flooding)", prior=1)
         self.effects = E
         self.nominal_free = []
         self._compiled: dict[int, Any] = {}
