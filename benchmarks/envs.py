@@ -2,7 +2,7 @@
 Gymnasium's default wrappers: TimeLimit, OrderEnforcing, PassiveEnvChecker) and the native JAX vector env
 from ``gymnasium.make_vec`` at N = 1, 64, 1024, 4096, all effects on (sensor noise, actuator lag, disturbances).
 
-Run: ``python -m sixdof.benchmarks.envs [--quick] [--ids QuadHover-v0,...] [--sizes 1,64]``.
+Run: ``python -m sixdof.benchmarks.envs [--quick] [--ids QuadHover-v0,...] [--sizes 1,64] [--graph | --graph-only]``.
 
 ``--compare crazyflow`` instead compares QuadHover-v0 with crazyflow 0.4.0's DroneReachPos-v0 (installed by the
 benchmark into ``benchmarks/.crazyflow-venv``, its own venv: crazyflow needs another JAX; run as a subprocess,
@@ -11,6 +11,13 @@ steps/s, simulated seconds per wall second (steps/s x env dt) and the sixdof/cra
 time cold (empty persistent cache) and warm (cache filled) of make + reset + first step, in fresh processes,
 and the jaxpr equation and HLO instruction counts of each jitted step (sixdof: the single env's step; crazyflow:
 its simulation step of one env step).
+``--graph`` adds a second table: the graph size of each id's jitted step, for the single env (``gym.make``) and the
+native vector env at each N of ``--sizes`` (see ``benchmarks/graph_size.py``): jaxpr equations (recursive into
+while/scan/cond/pjit bodies; top level in brackets), HLO instructions before XLA's optimisation and of the optimised
+module, its fusions and kernels (static count of the kernels/thunks one call runs, a loop body counted once), and
+its while loops, conditionals and custom calls (LAPACK ones in brackets). The counts reuse the compiles of the
+timing run. ``--graph-only`` prints that table without timing anything (it compiles each step once).
+
 Random actions are pre-drawn; the single env resets when an episode ends. Vector steps count N per call.
 The physics substeps per env step are printed next to each id. JAX runs in its default precision (float32
 unless JAX_ENABLE_X64=1 is set).
@@ -26,6 +33,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import jax
@@ -69,6 +77,41 @@ def vector_rate(env_id: str, n: int, repeats: int, min_time: float) -> float:
     rate = median_rate(run, repeats, min_time)
     venv.close()
     return rate
+
+
+def graph_rows(env_id: str, sizes: list[int]) -> list[list[str]]:
+    """Rows of the ``--graph`` table for one id: its single env's jitted step, then the vector step at each N.
+
+    Uses the shells' jitted step functions as the envs call them (``SixDofEnv._step_fn(key, flat, action)``,
+    ``SixDofVectorEnv._step_fn(keys, state, needs_reset, actions, params)``), with the same argument types."""
+    import jax.numpy as jnp
+
+    from sixdof.benchmarks.graph_size import graph_size
+
+    def row(label: str, g: dict) -> list[str]:
+        return [env_id, label, f"{g['jaxpr_eqns']:,} ({g['jaxpr_top']:,})", f"{g['hlo_lowered']:,}",
+                f"{g['hlo_instructions']:,}", f"{g['fusions']:,}", f"{g['kernels']:,}", str(g["while_loops"]),
+                str(g["conditionals"]), f"{g['custom_calls']} ({g['lapack_calls']})"]
+
+    env: Any = gym.make(env_id).unwrapped
+    env.reset(seed=0)
+    rows = []
+    if getattr(env, "_step_fn", None) is not None:  # JAX backend
+        a = np.zeros(env.action_space.shape, np.float64)  # what check_action hands the jitted step
+        rows.append(row("single", graph_size(env._step_fn, env._key, env._flat, a)))
+    env.close()
+    for n in sizes:
+        venv: Any = gym.make_vec(env_id, num_envs=n).unwrapped
+        venv.reset(seed=0)
+        c = venv.carry
+        acts = jnp.asarray(np.zeros((n,) + venv.single_action_space.shape, np.float64))
+        rows.append(row(f"vec N={n}", graph_size(venv._step_fn, c.keys, c.state, c.needs_reset, acts, c.params)))
+        venv.close()
+    return rows
+
+
+GRAPH_HEADER = ["env id", "step", "jaxpr eqns (top)", "HLO lowered", "HLO optimised", "fusions", "kernels",
+                "while", "cond", "custom (LAPACK)"]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -223,6 +266,8 @@ def main(argv=None) -> None:
     ap.add_argument("--ids", default=",".join(ENV_IDS))
     ap.add_argument("--sizes", default=None)
     ap.add_argument("--compare", choices=["crazyflow"], default=None)
+    ap.add_argument("--graph", action="store_true", help="also print the graph size of every jitted step")
+    ap.add_argument("--graph-only", action="store_true", help="print only the graph-size table (no timing)")
     args = ap.parse_args(argv)
     if args.compare == "crazyflow":
         sizes = [int(s) for s in (args.sizes or "1,1024,4096").split(",")]
@@ -232,6 +277,9 @@ def main(argv=None) -> None:
     repeats = 1 if args.quick else 5
     min_time = 0.1 if args.quick else 0.5
     sizes = [int(s) for s in args.sizes.split(",")]
+    if args.graph_only:
+        print_graph(args.ids.split(","), sizes)
+        return
     print(f"# env steps/s (median of {repeats}); {platform.machine()}, {os.cpu_count()} CPUs, "
           f"jax {jax.__version__} on {jax.default_backend()}, x64={jax.config.jax_enable_x64}")
     rows = []
@@ -246,6 +294,17 @@ def main(argv=None) -> None:
         rows.append(row)
         print(f"  done {env_id}", flush=True)
     print_table(["env id", "dt / substeps", "single make"] + [f"make_vec N={n}" for n in sizes], rows)
+    if args.graph:
+        print_graph(args.ids.split(","), sizes)
+
+
+def print_graph(ids: list[str], sizes: list[int]) -> None:
+    print(f"# graph size of the jitted step (jax {jax.__version__} on {jax.default_backend()}, "
+          f"x64={getattr(jax.config, 'jax_enable_x64')}; benchmarks/graph_size.py)")  # noqa: B009
+    rows = []
+    for env_id in ids:
+        rows += graph_rows(env_id, sizes)
+    print_table(GRAPH_HEADER, rows)
 
 
 if __name__ == "__main__":

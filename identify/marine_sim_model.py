@@ -168,18 +168,16 @@ class MarineSimModel(MarineModel):
                           "sensor_delay"),
                   "rov": ("damping_linear_scale", "damping_quadratic_scale", "added_mass_scale", "sensor_delay")}
 
-    #: a calibration fits :attr:`STRUCTURAL` once, then selects effects with them held
-    #: (:func:`sixdof.identify.calibrated.calibrate`)
-    staged_nominal = True
-
     def __init__(self, vehicle: str = "auv", params: Any = None):
         super().__init__(vehicle, params)
         self.nominal_free = list(self.STRUCTURAL[self.vehicle])
         self._sim: dict[tuple[int, int, float], Any] = {}
         self._chunk_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._last: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self._last_jac: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
-    #: windows are simulated in batches of this many (the last one padded), so every log uses one compiled function
+    #: windows are simulated in batches of this many (the last one padded to 1/8, 1/4, 1/2 or all of it), so
+    #: logs of any length share a few compiled functions
     CHUNK_WINDOWS = 64
     SCAN_UNROLL = 1
 
@@ -263,9 +261,12 @@ class MarineSimModel(MarineModel):
                 j1 = min(J, j0 + B)
                 X0 = X0all[j0:j1]
                 Uw = Uwall[j0:j1]
-                if j1 - j0 < B:  # pad with copies of the last window (their outputs are dropped)
-                    X0 = np.concatenate([X0, np.repeat(X0[-1:], B - (j1 - j0), axis=0)])
-                    Uw = np.concatenate([Uw, np.repeat(Uw[-1:], B - (j1 - j0), axis=0)])
+                # the last chunk padded (copies of its last window, outputs dropped) to the next of B/8, B/4,
+                # B/2, B windows: few compiled sizes, little wasted simulation
+                size = next(b for b in (B // 8, B // 4, B // 2, B) if b >= j1 - j0)
+                if j1 - j0 < size:
+                    X0 = np.concatenate([X0, np.repeat(X0[-1:], size - (j1 - j0), axis=0)])
+                    Uw = np.concatenate([Uw, np.repeat(Uw[-1:], size - (j1 - j0), axis=0)])
                 a = j0 * L * S
                 Uprev = Uall[max(0, a - D):a]
                 if Uprev.shape[0] < D:  # before the log: hold its first control
@@ -310,6 +311,10 @@ class MarineSimModel(MarineModel):
         than forward-mode AD through the simulation (a JVP batch of 8 tangents cost ~9.5 simulations,
         measured on 120 windows of 5 s)."""
         idx = self.index(names)
+        key = (np.asarray(theta, dtype=float).tobytes(), tuple(names))
+        hit = self._last_jac.get(data)
+        if hit is not None and hit[0] == key:  # e.g. every cross-validation fold starts from the same theta
+            return hit[1].copy()
         base = self.predict(theta, data)
         if len(idx) == 0:
             return np.zeros(base.shape + (0,))
@@ -324,4 +329,6 @@ class MarineSimModel(MarineModel):
             ths.append(th)
             hs.append(h)
         ys = self._simulate(ths, data)
-        return np.stack([(y - base) / h for y, h in zip(ys, hs)], axis=-1)
+        J = np.stack([(y - base) / h for y, h in zip(ys, hs)], axis=-1)
+        self._last_jac[data] = (key, J)
+        return J.copy()
