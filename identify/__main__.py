@@ -65,6 +65,7 @@ and ``rov`` (BlueROV2 Heavy) from CSV/Parquet logs in the project schema with th
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import glob
 import json
 import sys
@@ -237,6 +238,10 @@ def main(argv: list[str] | None = None) -> int:
     gate: dict[str, Any] | None = None
     cfg = LoopConfig(folds=args.folds, max_effects=args.max_effects, min_improvement=args.min_improvement,
                      progress=(prog if args.verbose else None))
+    if args.vehicle in ("auv", "rov"):  # fewer, warm-started iterations for the costlier simulation fit
+        from sixdof.identify.marine_sim_model import MarineSimModel
+
+        cfg = dataclasses.replace(cfg, **MarineSimModel.LOOP_SETTINGS)
     unusable: list[dict[str, str]] = []
     controls: list[dict[str, Any]] = []
     t_all = time.perf_counter()

@@ -34,6 +34,10 @@ from sixdof.identify.quad_model import QuadModel
 from sixdof.identify.quad_state_model import QuadStateModel
 from sixdof.identify.greybox import GreyBoxModel
 from sixdof.identify.marine_model import MarineModel
+from sixdof.identify.marine_sim_model import MarineSimModel
+
+#: marine fitting methods: "simulation" (:class:`MarineSimModel`, the default) or "equation" (:class:`MarineModel`)
+MARINE_FITS = ("simulation", "equation")
 from sixdof.identify.model_data import ModelData
 
 __all__ = [
@@ -47,6 +51,7 @@ __all__ = [
     "make_model",
     "model_config",
     "effect_records",
+    "default_nuisance",
     "CALIBRATION_SCHEMA",
 ]
 
@@ -93,8 +98,10 @@ def model_config(model: GreyBoxModel) -> dict[str, Any]:
                 "v_ref": model.v_ref}
     if isinstance(model, QuadStateModel):
         return {"kind": "quad_state", "v_ref": model.v_ref}
+    if isinstance(model, MarineSimModel):
+        return {"kind": "marine", "vehicle": model.vehicle, "fit": "simulation"}
     if isinstance(model, MarineModel):
-        return {"kind": "marine", "vehicle": model.vehicle}
+        return {"kind": "marine", "vehicle": model.vehicle, "fit": "equation"}
     raise TypeError(f"unsupported model {type(model).__name__}")
 
 
@@ -103,7 +110,11 @@ def make_model(vehicle: str, config: dict[str, Any] | None = None) -> GreyBoxMod
     :class:`~sixdof.identify.quad_state_model.QuadStateModel`), "auv", "rov") from a config dict."""
     cfg = dict(config or {})
     if vehicle in ("auv", "rov") or cfg.get("kind") == "marine":
-        return MarineModel(cfg.get("vehicle", vehicle))
+        # calibrations saved before the simulation-error model have no "fit" key: they are equation error
+        fit = cfg.get("fit", "simulation" if not cfg else "equation")
+        if fit not in MARINE_FITS:
+            raise ValueError(f"unknown marine fit {fit!r}; use one of {', '.join(MARINE_FITS)}")
+        return (MarineSimModel if fit == "simulation" else MarineModel)(cfg.get("vehicle", vehicle))
     if vehicle == "quad" or cfg.get("kind") == "quad_state":
         return QuadStateModel(v_ref=cfg.get("v_ref"))
     if vehicle in ("crazyflie", "px4") or cfg.get("kind") == "quad":
@@ -165,9 +176,23 @@ def effect_records(model: GreyBoxModel, added: Sequence[dict[str, Any]], final_t
                              "delta_aic": a["delta_aic"], "fold_improvements": a["fold_improvements"]},
              "alternatives": a.get("alternatives", []),
              "at_bound": [p for p in e.params if _at_bound(model, p, th[p])]}
+        if a.get("confidence") is not None:  # flight-to-flight test of the change (loop: spread_test)
+            r["confidence"] = a["confidence"]
+        if a.get("selected_by"):
+            r["selected_by"] = a["selected_by"]
         r.update(_location(model, e.key, th))
         out.append(r)
     return out
+
+
+def default_nuisance(model: GreyBoxModel) -> tuple[str, ...]:
+    """Parameters that legitimately differ from flight to flight and are fitted per file when a calibration
+    has >= 3 baseline files: for :class:`QuadModel` the mass change (payload and battery mass; in the
+    thrust channel also everything that scales the thrust-to-weight ratio per flight, e.g. the battery's
+    state beyond the modelled voltage dependence); none for the other models."""
+    if isinstance(model, QuadModel):
+        return ("mass_change",)
+    return ()
 
 
 def calibrate(model: GreyBoxModel, parts: Sequence[ModelData], config: Any = None, *, spread: bool = True):
@@ -175,32 +200,74 @@ def calibrate(model: GreyBoxModel, parts: Sequence[ModelData], config: Any = Non
 
     For a quad with battery voltage the battery-effect reference ``v_ref`` is set to the mean airborne
     voltage of the baseline (so beta describes the dependence, not the level that mass already covers).
+
+    Per-flight nuisance (``config.nuisance``; None: :func:`default_nuisance` when there are >= 3 files, else
+    none): those parameters are fitted per file inside the loop (:class:`~sixdof.identify.loop.
+    GroupNuisanceModel`), so the shared effects are selected and fitted on what the flights have in common: a
+    battery-voltage dependence, for instance, is learnt from the voltage changes within each flight, not from
+    the flights' different levels, which per-flight payload or battery differences would confound. The
+    calibration holds their mean over the files (``theta``), their per-file values (``baseline["nuisance"]``)
+    and their spread (``spread[p]`` with ``"nuisance": True``); the spread of every other parameter is
+    measured with each file's nuisance fitted (:func:`~sixdof.identify.loop.effect_spread`), and ``diagnose``
+    fits the nuisance per diagnosed file. Held-out errors then predict a held-out file with its own nuisance
+    fitted on it (one parameter per file).
     """
     from sixdof.identify.model_data import concat_data
     from sixdof.identify.loop import LoopConfig, effect_spread, run_loop
 
-    cfg = config or LoopConfig()
+    cfg = dataclasses.replace(config) if config is not None else LoopConfig()
+    if cfg.nuisance is None:
+        cfg.nuisance = default_nuisance(model) if len(parts) >= 3 else ()
     data = concat_data(list(parts))
     if isinstance(model, (QuadModel, QuadStateModel)) and "vbat" in data.inputs and data.meta.get("has_vbat", True):
         model.v_ref = float(np.mean(data.inputs["vbat"][data.use]))
     res = run_loop(model, data, config=cfg)
-    sp = effect_spread(model, parts, res.theta, cfg) if spread else {}
-    eff = effect_records(model, res.added, res.theta, res.final_fit.stderr)
-    cal = Calibration(_vehicle_name(model), model_config(model), model.theta_dict(res.theta), eff, sp,
-                      {"files": sorted({s["file"] for s in data.sources if s.get("file")}),
-                       "segments": data.sources})
+    theta = res.base_theta
+    nuis: dict[str, Any] = {}
+    for q, rec in res.nuisance.items():
+        mean = float(theta[model.index([q])[0]])
+        nuis[q] = [{"file": r["file"], "value": r["value"], "deviation": r["value"] - mean, "stderr": r["stderr"]}
+                   for r in rec["per_flight"]]
+    sp = effect_spread(model, parts, theta, cfg) if spread else {}
+    for q, rows in nuis.items():
+        if spread and len(rows) >= 3:
+            sp[q] = {"std": float(np.std([r["deviation"] for r in rows], ddof=1)), "mean": 0.0, "n": len(rows),
+                     "nuisance": True}
+    eff = effect_records(res.model, res.added, res.theta, res.final_fit.stderr)
+    base: dict[str, Any] = {"files": sorted({s["file"] for s in data.sources if s.get("file")}),
+                            "segments": data.sources}
+    if nuis:
+        base["nuisance"] = nuis
+    cal = Calibration(_vehicle_name(model), model_config(model), model.theta_dict(theta), eff, sp, base)
     return cal, res
 
 
-def diagnose(cal: Calibration, data: ModelData, config: Any = None, model: GreyBoxModel | None = None):
+def diagnose(cal: Calibration, data: ModelData | Sequence[ModelData], config: Any = None,
+             model: GreyBoxModel | None = None):
     """Run the loop on ``data`` starting from the calibration (its effects kept, new ones added as changes),
-    with the calibration's flight-to-flight spread as the extra acceptance test. Returns the LoopResult."""
+    with the calibration's flight-to-flight spread as the extra acceptance test. Returns the LoopResult.
+
+    ``data`` may be several files (a list, or concatenated with one ``groups`` value per file): a pooled
+    diagnosis of flights of one condition, whose shared change is tested against the spread's standard error
+    over that many flights (:func:`~sixdof.identify.loop.spread_test`). ``config.nuisance`` None: the
+    calibration's nuisance parameters (spread entries marked ``nuisance``), fitted per diagnosed file as
+    deviations from the baseline mean; ``config.search`` None: the set search is on, and ``min_confidence``
+    None: 0.99, for :class:`QuadModel` (the other models keep the loop's defaults)."""
+    from sixdof.identify.model_data import concat_data
     from sixdof.identify.loop import LoopConfig, run_loop
 
+    if not isinstance(data, ModelData):
+        data = concat_data(list(data))
     m = model or cal.model()
     cfg = dataclasses.replace(config) if config is not None else LoopConfig()
     if cal.spread and cfg.spread is None:
         cfg.spread = cal.spread
+    if cfg.nuisance is None:
+        cfg.nuisance = tuple(q for q, s in (cal.spread or {}).items() if s.get("nuisance") and q in m.names)
+    if cfg.search is None:
+        cfg.search = isinstance(m, QuadModel)
+    if cfg.min_confidence is None and isinstance(m, QuadModel):
+        cfg.min_confidence = 0.99
     return run_loop(m, data, theta0=cal.theta_vector(m), free=[], config=cfg)
 
 

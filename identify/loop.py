@@ -16,7 +16,8 @@
    estimate correlated beyond ``max_correlation`` with an already free one (not separately identifiable),
    and a parameter change of at least ``min_change`` x its typical scale (a resolution floor: e.g. 1 ms of
    delay, 1 % of thrust, 0.2 mm of CoM offset), and, when diagnosing against a calibration with several
-   baseline flights, a change of at least ``spread_sigmas`` flight-to-flight standard deviations, and
+   baseline flights, a shift of at least ``spread_sigmas`` flight-to-flight standard errors with a
+   confidence of at least ``min_confidence`` (see "Spread test" below), and
    (``reject_at_bound``, default) no fitted parameter at one of its bounds (within 1e-3 of the span): an
    effect pinned to a bound absorbs some other mismatch and is not a finding; it stays in the candidate
    table with ``rejected_because`` "<param> at its bound <value>" and the report lists it
@@ -24,12 +25,42 @@
    After each addition a backward step drops an earlier effect that is no longer needed.
 5. Refit, repeat; stop when nothing significant is left and state what remains unexplained (residual
    colour, periodic components with their frequency, remaining error).
+6. (``search``) Selection that does not depend on the greedy path: the ``search_top`` best-screened effects
+   (plus the greedy ones) are combined into every set of up to ``search_size`` effects; all sets are ranked by
+   a linearised (Gauss-Newton) BIC from one Jacobian at the nominal fit, the ``search_refine`` best, every
+   single effect of the pool, the greedy set and its subsets are fitted and cross-validated with common
+   channel weights, and scored by
+   held-out BIC, n_eff ln(J_cv(S) / J_cv(0)) + p ln(n_eff), among the sets whose every effect passes the
+   acceptance tests above. The best set replaces the greedy one when it scores better by more than
+   ``search_margin``, or when the greedy set fails the tests under the common weights (then possibly by the
+   empty set); ``LoopResult.search`` records both, whether they agree and which was used.
+
+Per-file nuisance parameters (``nuisance``, e.g. ``("mass_change",)``): quantities that legitimately differ
+from flight to flight (payload and battery mass, the thrust-to-weight ratio of a battery's state) are fitted
+per file (``data.groups``) by :class:`GroupNuisanceModel` as deviations ``p@flight<g>`` from the shared value,
+so they neither inflate the flight-to-flight spread of the other parameters nor pass for a defect; held-out
+files get their own nuisance fitted on their samples (conditional prediction). Effects that touch a nuisance
+parameter, or are :data:`~sixdof.identify.model_data.EQUIVALENT` to one, are no candidates; against a spread
+the collinearity test leaves the nuisance out (the spread itself was measured with it free).
+``LoopResult.nuisance`` holds the per-file values and, against a calibration's nuisance spread, the test of
+their mean shift (a consistent payload / thrust-to-weight change is reported as such).
+
+Spread test (:func:`spread_test`): the change of a parameter from the calibration, estimated from ``n_d``
+files (one flight, or a pooled diagnosis of several flights of one condition), is compared with the same
+change fitted on each of the ``n_b`` baseline files: shift = change - their mean (what normal flights show
+is no finding), standard error ``se = std sqrt(1/n_d + 1/n_b) sqrt(VIF)`` (VIF: the inflation of the
+parameter's variance by the other effects fitted with it; the spread was measured with the effect alone),
+``z = |shift| / se`` and confidence ``1 - p`` with p the two-sided Student-t tail (n_b - 1 degrees of
+freedom). Accepted when ``z >= spread_sigmas`` and confidence ``>= min_confidence``. Each added effect carries
+this in ``confidence`` (with per-flight estimates and their sign consistency when n_d >= 2). Candidates whose
+linearised change has ``z < screen_spread x spread_sigmas`` are not fitted.
 
 :func:`run_loop` returns a :class:`LoopResult`; :mod:`.report` turns it into report.json and Markdown.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -37,13 +68,14 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from sixdof.identify.model_data import Effect, ModelData
+from sixdof.identify.model_data import EQUIVALENT, Effect, ModelData, ParamSpec
 from sixdof.identify.greybox import GreyBoxModel
-from sixdof.identify.fit import FitResult, channel_sigma, fit, residuals, row_step, weighted_cost
+from sixdof.identify.fit import FitResult, channel_sigma, effective_samples, fit, residuals, row_step, weighted_cost
 from sixdof.identify.residuals import analyze_residuals, error_metrics
 
 __all__ = ["LoopConfig", "LoopResult", "run_loop", "make_folds", "cross_validate", "score_candidates",
-           "describe_unexplained", "at_bound_rejections"]
+           "describe_unexplained", "at_bound_rejections", "effect_spread", "GroupNuisanceModel", "group_parts",
+           "nuisance_conflict", "spread_test", "report_extra"]
 
 
 @dataclass
@@ -65,11 +97,28 @@ class LoopConfig:
     reject_at_bound: bool = True  # a candidate whose fitted parameter sits at a bound is not a finding
     spread: dict[str, dict[str, float]] | None = None
     spread_sigmas: float = 3.0
+    #: with a spread, a change must also reach this confidence (two-sided Student-t with n_baseline - 1
+    #: degrees of freedom, :func:`spread_test`): a spread measured on few flights is itself uncertain.
+    #: None = 0 here (``diagnose`` uses 0.99 for the quad models)
+    min_confidence: float | None = None
     candidates: Sequence[str] | None = None
     exclude: Sequence[str] = ()
     max_nfev: int = 30
     cv_nfev: int = 6
     progress: Callable[[str], None] | None = None
+    #: parameters fitted per file (data.groups) as nuisance (see the module docstring); None or () = none here
+    #: (:func:`~sixdof.identify.calibrated.calibrate` / ``diagnose`` pick the model's default for None)
+    nuisance: Sequence[str] | None = None
+    #: path-independent set search after the greedy loop (step 6); None = off here (``diagnose`` turns it on
+    #: for the quad models)
+    search: bool | None = None
+    #: against a calibration's spread, candidates whose linearised (Gauss-Newton) change has a spread z below
+    #: screen_spread x spread_sigmas are not fitted (they cannot become findings)
+    screen_spread: float = 0.5
+    search_top: int = 5
+    search_size: int = 3
+    search_refine: int = 4
+    search_margin: float = 2.0
 
 
 @dataclass
@@ -96,6 +145,24 @@ class LoopResult:
     sigma: np.ndarray
     timing_s: dict[str, float] = field(default_factory=dict)
     config: LoopConfig | None = None
+    #: per-file nuisance parameters: {param: {shared, unit, per_flight [...], mean_deviation, std_deviation,
+    #: vs_baseline {change, se, z, confidence, ...} (diagnosis), finding}}; empty without nuisance
+    nuisance: dict[str, Any] = field(default_factory=dict)
+    #: the set search (step 6): {greedy, best, agree, adopted, candidates [...]}; None when not run
+    search: dict[str, Any] | None = None
+
+    @property
+    def base_model(self) -> GreyBoxModel:
+        """The vehicle model (the nuisance wrapper's base, else ``model``)."""
+        return self.model.base if isinstance(self.model, GroupNuisanceModel) else self.model
+
+    @property
+    def base_theta(self) -> np.ndarray:
+        """``theta`` in the base model's layout, nuisance parameters at their shared value plus the mean
+        per-file deviation (the typical flight)."""
+        if isinstance(self.model, GroupNuisanceModel):
+            return self.model.centred_base(self.theta)
+        return self.theta
 
     @property
     def effect_keys(self) -> list[str]:
@@ -109,6 +176,246 @@ class LoopResult:
 def _say(cfg: LoopConfig, msg: str) -> None:
     if cfg.progress is not None:
         cfg.progress(msg)
+
+
+# ------------------------------------------------------------------------------------- per-file nuisance
+def group_parts(data: ModelData) -> list[tuple[int, np.ndarray, ModelData, str | None]]:
+    """One ``(group, rows, sub-data, file)`` per file (``data.groups`` value) of ``data``: its segments as
+    their own ModelData (caches in ``meta`` dropped), the row indices into ``data``. Cached in ``data.meta``."""
+    c = data.meta.get("_group_parts")
+    if c is not None and c[0] == id(data) and c[1] == data.n:
+        return c[2]
+    seg_g = [int(data.groups[a]) for a, b in data.segments]
+    out = []
+    for g in sorted(set(seg_g)):
+        si = [i for i, sg in enumerate(seg_g) if sg == g]
+        sub = data.subset(si)
+        sub.meta = {k: v for k, v in sub.meta.items() if not str(k).startswith("_")}
+        idx = np.concatenate([np.arange(*data.segments[i]) for i in si])
+        if np.any(data.groups[idx] != g):
+            raise ValueError("a segment spans several files (data.groups); per-file nuisance needs one file per segment")
+        f = data.sources[si[0]].get("file") if data.sources else None
+        out.append((g, idx, sub, f))
+    data.meta["_group_parts"] = (id(data), data.n, out)
+    return out
+
+
+def nuisance_conflict(model: GreyBoxModel, effect: Effect, nuisance: Sequence[str]) -> bool:
+    """True when ``effect`` touches a nuisance parameter or is :data:`EQUIVALENT` to an effect that does
+    (e.g. a constant vertical force next to a per-flight mass): it is then no candidate."""
+    nu = set(nuisance)
+    if set(effect.params) & nu:
+        return True
+    for k in (effect.key, effect.name):
+        other = EQUIVALENT.get(k)
+        if other is not None and other in model.effects and set(model.effects[other].params) & nu:
+            return True
+    return False
+
+
+class GroupNuisanceModel(GreyBoxModel):
+    """``base`` plus per-file nuisance parameters: for each ``p`` in ``nuisance`` and each file ``g`` of
+    ``data`` (``data.groups`` values with used samples), ``p@flight<g>`` is file g's deviation from the shared
+    ``p`` (same unit; bounds: the base bounds relative to neutral). The layout is the base layout followed by
+    the deviations; file g's samples are predicted by the base model with ``p = shared + deviation`` on its own
+    segments (:func:`group_parts`), so the filtered prediction and the Jacobian equal the base model's file by
+    file. Candidates: the base candidates less those in :func:`nuisance_conflict`."""
+
+    def __init__(self, base: GreyBoxModel, nuisance: Sequence[str], data: ModelData):
+        super().__init__()
+        self.base = base
+        self.nuisance = tuple(dict.fromkeys(nuisance))
+        for a in ("vehicle", "kind", "body_frame", "channels", "units"):
+            setattr(self, a, getattr(base, a))
+        parts = group_parts(data)
+        self.groups = [g for g, _, sub, _ in parts if sub.use.any()]
+        self.files = {g: f for g, _, _, f in parts}
+        self.n_base = len(base.specs)
+        specs: list[ParamSpec] = list(base.specs)
+        self._dev: dict[str, tuple[str, int]] = {}
+        self._dev_idx: dict[tuple[str, int], int] = {}
+        for q in self.nuisance:
+            sp = base.spec(q)
+            for g in self.groups:
+                name = f"{q}@flight{g}"
+                self._dev[name] = (q, g)
+                self._dev_idx[(q, g)] = len(specs)
+                specs.append(ParamSpec(name, sp.unit, 0.0, sp.lower - sp.neutral, sp.upper - sp.neutral, sp.scale,
+                                       f"{q} of file {self.files.get(g) or g} minus the shared value (nuisance)"))
+        self.specs = specs
+        self.effects = base.effects
+        self.nominal_free = [n for n in base.nominal_free if n not in self.nuisance]
+        self._base_idx = {q: int(base.index([q])[0]) for q in self.nuisance}
+        # fast path: the base model takes the nuisance per sample (one prediction for all files)
+        self._fast = set(self.nuisance) <= set(getattr(base, "per_sample_params", ()))
+
+    def __getattr__(self, name: str) -> Any:  # model-specific attributes (v_ref, thrust_map, ...) of the base
+        if name == "base":
+            raise AttributeError(name)
+        return getattr(self.base, name)
+
+    @property
+    def dev_names(self) -> list[str]:
+        return list(self._dev)
+
+    def devs_of(self, g: int) -> list[str]:
+        """Nuisance parameter names of file ``g``."""
+        return [n for n, (_, gg) in self._dev.items() if gg == g]
+
+    def extend(self, theta_base: np.ndarray) -> np.ndarray:
+        """A base-layout vector with all deviations zero."""
+        th = np.zeros(len(self.specs))
+        th[: self.n_base] = np.asarray(theta_base, dtype=float)[: self.n_base]
+        return th
+
+    def theta_of(self, theta: np.ndarray, g: int) -> np.ndarray:
+        """The base-layout vector of file ``g`` (shared + its deviations)."""
+        th = np.array(theta[: self.n_base], dtype=float)
+        for q, i in self._base_idx.items():
+            j = self._dev_idx.get((q, g))
+            if j is not None:
+                th[i] += theta[j]
+        return th
+
+    def centred_base(self, theta: np.ndarray) -> np.ndarray:
+        """Base-layout vector with each nuisance parameter at shared + mean deviation over the files."""
+        th = np.array(theta[: self.n_base], dtype=float)
+        for q, i in self._base_idx.items():
+            d = [theta[self._dev_idx[(q, g)]] for g in self.groups]
+            if d:
+                th[i] += float(np.mean(d))
+        return th
+
+    def candidates(self, data: ModelData, exclude: Sequence[str] = ()) -> list[Effect]:
+        return [e for e in self.base.candidates(data, exclude) if not nuisance_conflict(self.base, e, self.nuisance)]
+
+    def describe(self) -> dict[str, Any]:
+        d = dict(self.base.describe())
+        d["nuisance_per_file"] = list(self.nuisance)
+        return d
+
+    def vehicle_params(self, theta: np.ndarray, **kw: Any) -> Any:
+        """The base model's vehicle parameters of the typical flight (:meth:`centred_base`)."""
+        return self.base.vehicle_params(self.centred_base(theta), **kw)  # type: ignore[attr-defined]
+
+    def _per_sample(self, theta: np.ndarray, data: ModelData) -> dict[str, np.ndarray]:
+        """{q: (N,) shared + the sample's file deviation} for the fast path."""
+        out = {}
+        for q, i in self._base_idx.items():
+            v = np.full(data.n, float(theta[i]))
+            for g in self.groups:
+                v[data.groups == g] += theta[self._dev_idx[(q, g)]]
+            out[q] = v
+        return out
+
+    def predict(self, theta: np.ndarray, data: ModelData) -> np.ndarray:
+        if self._fast:
+            return self.base.predict(np.asarray(theta[: self.n_base]), data,  # type: ignore[call-arg]
+                                     per_sample=self._per_sample(theta, data))
+        parts = group_parts(data)
+        out = np.zeros((data.n, len(self.channels)))
+        covered = np.zeros(data.n, dtype=bool)
+        for g, idx, sub, _ in parts:
+            out[idx] = self.base.predict(self.theta_of(theta, g), sub)
+            covered[idx] = True
+        if not covered.all():  # samples outside every segment: shared values
+            out[~covered] = self.base.predict(np.asarray(theta[: self.n_base]), data)[~covered]
+        return out
+
+    def jacobian(self, theta: np.ndarray, data: ModelData, names: Sequence[str]) -> np.ndarray:
+        names = list(names)
+        out = np.zeros((data.n, len(self.channels), len(names)))
+        if self._fast:  # forward differences of the shared parameters; a deviation's column is its files' rows
+            ub = list(dict.fromkeys(self._dev[n][0] if n in self._dev else n for n in names))
+            tb = np.array(theta[: self.n_base], dtype=float)
+            ps = self._per_sample(theta, data)
+            y0 = self.base.predict(tb, data, per_sample=ps)  # type: ignore[call-arg]
+            colsd: dict[str, np.ndarray] = {}
+            for b in ub:
+                i = self._base_idx.get(b, None)
+                sp = self.base.spec(b)
+                v = tb[int(self.base.index([b])[0])]
+                h = 1e-6 * max(abs(v), sp.scale) if sp.scale > 0 else 1e-7
+                if v + h > sp.upper:
+                    h = -h
+                th, ps_h = tb.copy(), ps
+                if i is not None:
+                    ps_h = dict(ps)
+                    ps_h[b] = ps[b] + h
+                else:
+                    th[int(self.base.index([b])[0])] += h
+                colsd[b] = (self.base.predict(th, data, per_sample=ps_h) - y0) / h  # type: ignore[call-arg]
+            Jb = data.filt(np.stack([colsd[b] for b in ub], axis=-1)) if ub else out
+            for j, n in enumerate(names):
+                if n in self._dev:
+                    q, g = self._dev[n]
+                    rows = data.groups == g
+                    out[rows, :, j] = Jb[rows, :, ub.index(q)]
+                else:
+                    out[:, :, j] = Jb[:, :, ub.index(n)]
+            return out
+        for g, idx, sub, _ in group_parts(data):
+            cols: list[int] = []
+            bnames: list[str] = []
+            for j, n in enumerate(names):
+                if n in self._dev:
+                    q, gg = self._dev[n]
+                    if gg != g:
+                        continue
+                    n = q
+                cols.append(j)
+                bnames.append(n)
+            if not cols:
+                continue
+            ub = list(dict.fromkeys(bnames))
+            J = self.base.jacobian(self.theta_of(theta, g), sub, ub)
+            for j, b in zip(cols, bnames):
+                out[idx, :, j] = J[:, :, ub.index(b)]
+        return out
+
+    def fit_heldout(self, theta: np.ndarray, data: ModelData, heldout: np.ndarray, free: Sequence[str],
+                    sigma: np.ndarray, max_nfev: int) -> np.ndarray:
+        """``theta`` with the free nuisance of every file that has no training samples (none outside
+        ``heldout`` in use) fitted on its held-out samples, everything else fixed (conditional prediction)."""
+        th = np.array(theta, dtype=float)
+        fr_set = set(free)
+        for g, idx, sub, _ in group_parts(data):
+            mine = [n for n in self.devs_of(g) if n in fr_set]
+            if not mine or np.any(data.use[idx] & ~heldout[idx]) or not np.any(heldout[idx] & data.use[idx]):
+                continue
+            qs = [self._dev[n][0] for n in mine]
+            tg = self.theta_of(th, g)
+            r = fit(self.base, sub, tg, qs, sigma=sigma, mask=heldout[idx], max_nfev=max_nfev, uncertainty=False)
+            for n, q in zip(mine, qs):
+                th[self.index([n])[0]] += r.values[q] - tg[self._base_idx[q]]
+        return th
+
+
+def _n_files(model: GreyBoxModel, data: ModelData) -> int:
+    if isinstance(model, GroupNuisanceModel):
+        return max(len(model.groups), 1)
+    return max(int(np.unique(data.groups[data.use]).size), 1)
+
+
+def spread_test(change: float, spread_entry: dict[str, float] | None, n_files: int) -> dict[str, Any] | None:
+    """Flight-to-flight test of one parameter change (from the calibration) estimated from ``n_files`` files
+    against a baseline spread entry {std, mean, n} (the same change fitted on each of n baseline files):
+    {change, shift, se, z, n_flights, n_baseline, baseline_std, baseline_mean, p_value, confidence} with
+    shift = change - mean (what the baseline flights themselves show is no finding), se = std sqrt(1/n_files
+    + 1/n), z = |shift| / se and the two-sided Student-t (n - 1 dof) p-value of z (normal when n < 2)."""
+    if not spread_entry:
+        return None
+    from scipy import stats
+
+    sd = max(float(spread_entry["std"]), 1e-300)
+    mu = float(spread_entry.get("mean", 0.0) or 0.0)
+    nb = int(spread_entry.get("n", 0) or 0)
+    se = sd * math.sqrt(1.0 / max(n_files, 1) + (1.0 / nb if nb > 0 else 0.0))
+    shift = float(change) - mu
+    z = abs(shift) / se
+    pv = float(2.0 * (stats.t.sf(z, nb - 1) if nb >= 2 else stats.norm.sf(z)))
+    return {"change": float(change), "shift": shift, "se": se, "z": z, "n_flights": int(n_files), "n_baseline": nb,
+            "baseline_std": sd, "baseline_mean": mu, "p_value": pv, "confidence": 1.0 - pv}
 
 
 def make_folds(data: ModelData, k: int) -> tuple[list[np.ndarray], str]:
@@ -138,11 +445,26 @@ def cross_validate(model: GreyBoxModel, data: ModelData, theta: np.ndarray, free
     pred = np.zeros_like(data.y_filtered)
     costs = []
     thetas = []
+    nm = model if isinstance(model, GroupNuisanceModel) else None
     for m in folds:
         th = theta
-        if free:
-            fr = fit(model, data, theta, free, sigma=sigma, mask=~m, max_nfev=max_nfev, uncertainty=False)
+        fr_free = list(free)
+        if nm is not None:  # per-file nuisance: a held-out file's own is fitted on its held-out samples below; a
+            # file with no held-out samples keeps its value (its own samples determine it); one split is refitted
+            train, held = data.use & ~m, data.use & m
+            keep = []
+            for n in fr_free:
+                if n in nm._dev:
+                    rows_g = data.groups == nm._dev[n][1]
+                    if not np.any(train[rows_g]) or not np.any(held[rows_g]):
+                        continue
+                keep.append(n)
+            fr_free = keep
+        if fr_free:
+            fr = fit(model, data, theta, fr_free, sigma=sigma, mask=~m, max_nfev=max_nfev, uncertainty=False)
             th = fr.theta
+        if nm is not None:
+            th = nm.fit_heldout(th, data, m, free, sigma, max_nfev)
         yhat = model.predict_filtered(th, data)
         pred[m] = yhat[m]
         costs.append(weighted_cost(data.y_filtered - yhat, sigma, m))
@@ -151,9 +473,11 @@ def cross_validate(model: GreyBoxModel, data: ModelData, theta: np.ndarray, free
 
 
 def score_candidates(model: GreyBoxModel, data: ModelData, theta: np.ndarray, free: Sequence[str],
-                     cands: Sequence[Effect], sigma: np.ndarray) -> dict[str, float]:
+                     cands: Sequence[Effect], sigma: np.ndarray, steps: dict[str, dict[str, float]] | None = None
+                     ) -> dict[str, float]:
     """Score test per candidate: share of the weighted residual energy removable by a linearised step in
-    the candidate's parameters, orthogonal to the currently free parameters."""
+    the candidate's parameters, orthogonal to the currently free parameters. ``steps`` (a dict, filled when
+    given): that Gauss-Newton step {candidate key: {param: change}}."""
     rows = np.concatenate([np.arange(a, b, row_step(data)) for a, b in data.segments])
     rows = rows[data.use[rows]]
     res = residuals(model, data, theta)[rows] / sigma
@@ -184,7 +508,17 @@ def score_candidates(model: GreyBoxModel, data: ModelData, theta: np.ndarray, fr
         coef, *_ = np.linalg.lstsq(Jc, e_p, rcond=None)
         proj = Jc @ coef
         out[c.key] = float(proj @ proj) / ee if ee > 0 else 0.0
+        if steps is not None:
+            steps[c.key] = {p: float(v) for p, v in zip(c.params, coef)}
     return out
+
+
+def _linear_z(steps: dict[str, float], spread: dict[str, dict[str, float]] | None, n_files: int) -> float | None:
+    """Largest spread z of a candidate's Gauss-Newton step (None without a spread for its parameters)."""
+    if not spread:
+        return None
+    zs = [st["z"] for p, v in steps.items() if (st := spread_test(v, spread.get(p), n_files)) is not None]
+    return max(zs) if zs else None
 
 
 def describe_unexplained(diag: dict[str, Any], channels: Sequence[str], units: dict[str, str]) -> dict[str, Any]:
@@ -232,27 +566,79 @@ def _ref_scale(model: GreyBoxModel, data: ModelData, theta: np.ndarray) -> np.nd
     return np.sqrt(np.mean(yhat**2, axis=0))
 
 
-def _spread_z(model: GreyBoxModel, theta_new: np.ndarray, theta_old: np.ndarray, params: Sequence[str],
-              spread: dict[str, dict[str, float]] | None) -> float | None:
-    """Largest |change| / (flight-to-flight std) over ``params`` (None without a spread for them)."""
+def _vif(fr: FitResult | None, params: Sequence[str], model: GreyBoxModel) -> dict[str, float]:
+    """Variance inflation 1 / (1 - R^2) of each of ``params`` by the other effects' free parameters in ``fr``
+    (R^2 from the estimates' correlation matrix; nuisance parameters and the effect's own parameters are left
+    out: the baseline spread was measured with them free)."""
+    out = {p: 1.0 for p in params}
+    if fr is None or fr.correlation.size == 0:
+        return out
+    nu = set(model.dev_names) if isinstance(model, GroupNuisanceModel) else set()
+    pos = {n: i for i, n in enumerate(fr.free)}
+    others = [pos[q] for q in fr.free if q not in params and q not in nu]
+    if not others:
+        return out
+    C = fr.correlation
+    for p in params:
+        if p not in pos:
+            continue
+        i = pos[p]
+        c = C[i, others]
+        Coo = C[np.ix_(others, others)]
+        if not (np.all(np.isfinite(c)) and np.all(np.isfinite(Coo))):
+            continue
+        r2 = float(c @ np.linalg.pinv(Coo, rcond=1e-10) @ c)
+        out[p] = 1.0 / max(1.0 - min(r2, 1.0), 1e-6)
+    return out
+
+
+def _spread_stats(model: GreyBoxModel, theta_new: np.ndarray, theta_old: np.ndarray, params: Sequence[str],
+                  spread: dict[str, dict[str, float]] | None, n_files: int,
+                  fr: FitResult | None = None) -> dict[str, Any] | None:
+    """:func:`spread_test` of the parameter of ``params`` with the largest z (None without a spread for them).
+
+    The baseline spread of a parameter was measured with its effect fitted alone; fitted together with other
+    effects (``fr``) its flight-to-flight variation grows by the variance inflation factor, so ``se`` is
+    multiplied by sqrt(VIF) (``vif`` in the record): two nearly collinear effects that cancel each other are no
+    finding even when each value alone looks large."""
     if not spread:
         return None
-    z = [abs(float(theta_new[i] - theta_old[i])) / max(spread[p]["std"], 1e-300)
-         for p, i in zip(params, model.index(params)) if p in spread]
-    return float(max(z)) if z else None
+    vif = _vif(fr, params, model)
+    best = None
+    for p, i in zip(params, model.index(params)):
+        st = spread_test(float(theta_new[i] - theta_old[i]), spread.get(p), n_files)
+        if st is None:
+            continue
+        k = math.sqrt(vif.get(p, 1.0))
+        st["se"] *= k
+        st["z"] /= k
+        if k > 1.0:
+            from scipy import stats
+
+            nb = st["n_baseline"]
+            st["p_value"] = float(2.0 * (stats.t.sf(st["z"], nb - 1) if nb >= 2 else stats.norm.sf(st["z"])))
+            st["confidence"] = 1.0 - st["p_value"]
+        st["vif"] = vif.get(p, 1.0)
+        if best is None or st["z"] > best["z"]:
+            best = {"param": p, **st}
+    return best
 
 
-def _collinear(fr: FitResult, params: Sequence[str], limit: float) -> str | None:
+def _collinear(fr: FitResult, params: Sequence[str], limit: float, skip: Sequence[str] = ()) -> str | None:
     """Name of an already free parameter whose estimate correlates with one of ``params`` beyond ``limit``
-    (the two are not separately identifiable from these data), else None."""
+    (the two are not separately identifiable from these data), else None. ``skip``: parameters left out (the
+    per-file nuisance: a candidate's confusion with a flight's own mass shows in the flight-to-flight spread,
+    which is measured with the nuisance free; a clean thrust channel makes the two correlate strongly even
+    when both are well determined)."""
     C = fr.correlation
     if C.size == 0 or not np.all(np.isfinite(C)):
         return None
     idx = {n: i for i, n in enumerate(fr.free)}
     worst, name = 0.0, None
+    sk = set(skip)
     for p in params:
         for q in fr.free:
-            if q in params:
+            if q in params or q in sk:
                 continue
             r = abs(C[idx[p], idx[q]])
             if r > worst:
@@ -299,6 +685,35 @@ def _prune(model: GreyBoxModel, data: ModelData, theta: np.ndarray, theta_start:
     return fr.theta, fr_free, rec
 
 
+def _check_candidate(model: GreyBoxModel, cfg: LoopConfig, fr: FitResult, theta_ref: np.ndarray, c: Effect,
+                     n_files: int) -> dict[str, Any]:
+    """Per-effect acceptance tests of a fitted candidate (spread, resolution floor, bounds, collinearity)."""
+    skip = model.dev_names if isinstance(model, GroupNuisanceModel) and cfg.spread else []
+    collinear = _collinear(fr, c.params, cfg.max_correlation, skip)
+    st = _spread_stats(model, fr.theta, theta_ref, c.params, cfg.spread, n_files, fr)
+    zmax = st["z"] if st is not None else None
+    min_conf = cfg.min_confidence or 0.0
+    beyond = st is None or (st["z"] >= cfg.spread_sigmas and st["confidence"] >= min_conf)
+    idx_c = model.index(c.params)
+    rel_change = float(np.max(np.abs(fr.theta[idx_c] - theta_ref[idx_c]) / model.scales(c.params)))
+    lo_b, hi_b = model.bounds(c.params)
+    span = hi_b - lo_b
+    at_bound = [q for q, v, a, b, s in zip(c.params, fr.theta[idx_c], lo_b, hi_b, span) if min(v - a, b - v) <= 1e-3 * s]
+    bound_ok = not (cfg.reject_at_bound and at_bound)
+    bound_vals = {q: float(fr.theta[model.index([q])[0]]) for q in at_bound}
+    ok = collinear is None and beyond and rel_change >= cfg.min_change and bound_ok
+    why = [w for good, w in (
+        (collinear is None, f"collinear with {collinear}"),
+        (beyond, f"change within the normal flight-to-flight spread"
+                 + (f" (z = {zmax:.2f} over {n_files} flight(s), {100 * st['confidence']:.1f} % confidence; needs "
+                    f"{cfg.spread_sigmas:g} sigma" + (f" and {100 * min_conf:g} %" if min_conf else "") + ")"
+                    if st is not None else "")),
+        (rel_change >= cfg.min_change, "parameter change below the resolution floor"),
+        (bound_ok, "; ".join(f"{q} at its bound {v:.4g}" for q, v in bound_vals.items()))) if not good]
+    return {"ok": ok, "collinear": collinear, "spread": st, "zmax": zmax, "beyond": beyond, "rel_change": rel_change,
+            "at_bound": at_bound, "bound_vals": bound_vals, "bound_ok": bound_ok, "why": why}
+
+
 def run_loop(
     model: GreyBoxModel,
     data: ModelData,
@@ -312,12 +727,25 @@ def run_loop(
     ``free``: parameters fitted from the start (default ``model.nominal_free``); effects already present in
     ``theta0`` (a calibration) stay at their values unless a candidate of the same effect is added, which
     then re-fits them as a *change* relative to that calibration.
+
+    With ``config.nuisance`` the model is wrapped in a :class:`GroupNuisanceModel` (``theta0`` and ``free`` in
+    the base layout; the per-file deviations start at zero and are always free); ``LoopResult.model`` /
+    ``theta`` are then in the wrapper's layout (``base_model`` / ``base_theta`` give the vehicle's).
     """
     cfg = config or LoopConfig()
     t_start = time.perf_counter()
-    theta = model.neutral() if theta0 is None else np.asarray(theta0, dtype=float).copy()
+    nuis = tuple(cfg.nuisance or ())
+    if nuis and not isinstance(model, GroupNuisanceModel):
+        base = model
+        model = GroupNuisanceModel(base, nuis, data)
+        theta = model.extend(base.neutral() if theta0 is None else np.asarray(theta0, dtype=float))
+        free_names: list[str] = [n for n in (model.nominal_free if free is None else free) if n not in nuis]
+        free_names += model.dev_names
+    else:
+        theta = model.neutral() if theta0 is None else np.asarray(theta0, dtype=float).copy()
+        free_names = list(model.nominal_free if free is None else free)
     theta_start = theta.copy()
-    free_names: list[str] = list(model.nominal_free if free is None else free)
+    n_files = _n_files(model, data)
     folds, fold_kind = make_folds(data, cfg.folds)
     inseg = data.use
     sigma0 = channel_sigma(residuals(model, data, theta), inseg)
@@ -325,6 +753,8 @@ def run_loop(
         _say(cfg, f"fitting the nominal free parameters {free_names}")
         fr = fit(model, data, theta, free_names, sigma=sigma0, max_nfev=cfg.max_nfev)
         theta = fr.theta
+    theta_nominal = theta.copy()
+    free_nominal = list(free_names)
     ref_scale = _ref_scale(model, data, theta_start)
     cv0 = cross_validate(model, data, theta_start, list(free_names), folds, sigma0, cfg.max_nfev)
     err_before = error_metrics(data.y_filtered, cv0["pred"], data.channels, inseg, ref_scale)
@@ -335,6 +765,7 @@ def run_loop(
     iterations: list[dict[str, Any]] = []
     active: list[str] = []
     allowed = set(cfg.candidates) if cfg.candidates is not None else None
+    first: dict[str, Any] = {}
     t_fit = time.perf_counter()
     while len(added) < cfg.max_effects:
         it = len(iterations) + 1
@@ -348,9 +779,15 @@ def run_loop(
                  if allowed is None or c.key in allowed or c.name in allowed]
         if not cands:
             break
-        scores = score_candidates(model, data, theta, free_names, cands, sigma)
+        steps: dict[str, dict[str, float]] = {}
+        scores = score_candidates(model, data, theta, free_names, cands, sigma, steps)
         order = sorted(cands, key=lambda c: -scores.get(c.key, 0.0))
-        top = [c for c in order if scores.get(c.key, 0.0) >= cfg.min_score][: cfg.screen_top]
+        # against a calibration's spread, a candidate whose linearised change stays well inside the normal
+        # flight-to-flight spread (z < screen_spread x spread_sigmas) cannot become a finding: not fitted
+        lz = {c.key: _linear_z(steps.get(c.key, {}), cfg.spread, n_files) for c in cands}
+        within = [c.key for c in order
+                  if (z_ := lz[c.key]) is not None and z_ < cfg.screen_spread * cfg.spread_sigmas]
+        top = [c for c in order if scores.get(c.key, 0.0) >= cfg.min_score and c.key not in within][: cfg.screen_top]
         _say(cfg, f"iteration {it}: screened {len(cands)} candidates, best scores "
                   + ", ".join(f"{c.key} {scores[c.key]:.3f}" for c in order[:4]))
         table = []
@@ -362,6 +799,10 @@ def run_loop(
         # one effective sample count for the whole iteration (median over the candidates' fitted residuals),
         # so the information criterion compares candidates on their cost and parameter count only
         n_eff = float(np.median([max(fr.n_eff, 2.0) for _, fr, _ in fits])) if fits else 2.0
+        if it == 1:
+            first = {"sigma": sigma, "cv": cur, "cost_full": cost_full, "n_eff": n_eff, "scores": scores,
+                     "within_spread": set(within),
+                     "fits": {frozenset([c.key]): (fr, cv) for c, fr, cv in fits}}
         for c, fr, cv in fits:
             rel_f = 1.0 - cv["costs"] / np.maximum(cur["costs"], 1e-300)
             pooled = 1.0 - float(cv["costs"].sum() / max(cur["costs"].sum(), 1e-300))
@@ -370,34 +811,19 @@ def run_loop(
             dbic = n_eff * math.log(ratio) + p * math.log(max(n_eff, 2.0))
             daic = n_eff * math.log(ratio) + 2 * p
             wins = float(np.mean(rel_f > 0))
-            collinear = _collinear(fr, c.params, cfg.max_correlation)
-            zmax = _spread_z(model, fr.theta, theta, c.params, cfg.spread)
-            beyond = zmax is None or zmax >= cfg.spread_sigmas
-            idx_c = model.index(c.params)
-            rel_change = float(np.max(np.abs(fr.theta[idx_c] - theta[idx_c]) / model.scales(c.params)))
-            lo_b, hi_b = model.bounds(c.params)
-            span = hi_b - lo_b
-            at_bound = [q for q, v, a, b, s in zip(c.params, fr.theta[idx_c], lo_b, hi_b, span)
-                        if min(v - a, b - v) <= 1e-3 * s]
-            bound_ok = not (cfg.reject_at_bound and at_bound)
-            bound_vals = {q: float(fr.values[q]) for q in at_bound}
-            sig = (pooled >= cfg.min_improvement and wins >= cfg.min_fold_fraction and dbic < -cfg.bic_margin
-                   and collinear is None and beyond and rel_change >= cfg.min_change and bound_ok)
+            chk = _check_candidate(model, cfg, fr, theta, c, n_files)
+            sig = pooled >= cfg.min_improvement and wins >= cfg.min_fold_fraction and dbic < -cfg.bic_margin and chk["ok"]
             row = {"key": c.key, "name": c.name, "score": scores[c.key], "heldout_cost": float(cv["costs"].sum()),
                    "heldout_cost_current": float(cur["costs"].sum()), "improvement": pooled,
                    "fold_improvements": rel_f.tolist(), "fold_wins": wins, "delta_bic": dbic, "delta_aic": daic,
-                   "n_eff": n_eff, "significant": bool(sig), "collinear_with": collinear,
-                   "change_vs_normal_spread": zmax, "change_vs_scale": rel_change, "at_bound": at_bound,
+                   "n_eff": n_eff, "significant": bool(sig), "collinear_with": chk["collinear"],
+                   "change_vs_normal_spread": chk["zmax"], "spread_test": chk["spread"],
+                   "change_vs_scale": chk["rel_change"], "at_bound": chk["at_bound"],
                    "rejected_because": [why for ok, why in (
                        (pooled >= cfg.min_improvement, f"held-out improvement < {cfg.min_improvement:g}"),
                        (wins >= cfg.min_fold_fraction, f"improves in < {cfg.min_fold_fraction:g} of the folds"),
-                       (dbic < -cfg.bic_margin, "BIC does not improve"),
-                       (collinear is None, f"collinear with {collinear}"),
-                       (beyond, f"change within {cfg.spread_sigmas:g} sigma of the normal flight-to-flight spread"),
-                       (rel_change >= cfg.min_change, "parameter change below the resolution floor"),
-                       (bound_ok, "; ".join(f"{q} at its bound {v:.4g}" for q, v in bound_vals.items())))
-                       if not ok],
-                   "at_bound_values": bound_vals,
+                       (dbic < -cfg.bic_margin, "BIC does not improve")) if not ok] + chk["why"],
+                   "at_bound_values": chk["bound_vals"],
                    "params": {n: fr.values[n] for n in c.params}, "stderr": {n: fr.stderr[n] for n in c.params},
                    "_fit": fr, "_cv": cv, "_effect": c}
             table.append(row)
@@ -412,8 +838,9 @@ def run_loop(
             ties = [r for r in ties if r["delta_bic"] <= best_bic + 2.0]  # then the information criterion
             chosen = min(ties, key=lambda r: (r["_effect"].prior, r["delta_bic"]))  # then the physical prior
         iterations.append({"iteration": it, "current_heldout_cost": float(cur["costs"].sum()),
-                           "scores": scores, "evaluated": [{k: v for k, v in r.items() if not k.startswith("_")}
-                                                           for r in table],
+                           "scores": scores, "linearised_spread_z": {k: v for k, v in lz.items() if v is not None},
+                           "screened_within_spread": within,
+                           "evaluated": [{k: v for k, v in r.items() if not k.startswith("_")} for r in table],
                            "chosen": chosen["key"] if chosen else None})
         if chosen is None:
             _say(cfg, f"iteration {it}: no significant candidate; stopping")
@@ -423,13 +850,7 @@ def run_loop(
         theta = fr.theta
         free_names = free_names + list(c.params)
         active.append(c.key)
-        added.append({"key": c.key, "name": c.name, "effect": c, "improvement": chosen["improvement"],
-                      "heldout_cost_before": chosen["heldout_cost_current"], "heldout_cost_after": chosen["heldout_cost"],
-                      "delta_bic": chosen["delta_bic"], "delta_aic": chosen["delta_aic"],
-                      "fold_improvements": chosen["fold_improvements"], "params_at_addition": dict(chosen["params"]),
-                      "stderr_at_addition": dict(chosen["stderr"]), "iteration": it, "at_bound": chosen["at_bound"],
-                      "alternatives": [{"key": r["key"], "improvement": r["improvement"],
-                                        "significant": r["significant"]} for r in table if r is not chosen]})
+        added.append(_added_record(c, chosen, it, table))
         _say(cfg, f"iteration {it}: added {c.key} (held-out improvement {100 * chosen['improvement']:.1f} %)")
         if cfg.prune and len(added) >= 2:
             theta, free_names, removed = _prune(model, data, theta, theta_start, free_names, added, folds, cfg, chosen)
@@ -438,6 +859,10 @@ def run_loop(
                 iterations[-1]["removed"] = {k: v for k, v in removed.items() if k != "effect"}
                 _say(cfg, f"iteration {it}: removed {removed['key']} (no longer needed: held-out cost "
                           f"{100 * removed['cost_change']:+.2f} % without it)")
+    search_rec = None
+    if cfg.search and first:
+        theta, free_names, added, search_rec = _search(model, data, theta_nominal, free_nominal, theta, free_names,
+                                                       added, folds, first, cfg, n_files, allowed)
     t_loop = time.perf_counter()
     sigma = channel_sigma(residuals(model, data, theta), inseg)
     final = (fit(model, data, theta, free_names, sigma=sigma, max_nfev=cfg.max_nfev) if free_names
@@ -449,27 +874,275 @@ def run_loop(
     diag_after = analyze_residuals(res1, data.y_filtered, data.y_filtered - res1, data.channels, data.use_segments,
                                    data.fs, data.fc, data.regressors, ref_scale)
     unexpl = describe_unexplained(diag_after, data.channels, data.units)
+    for a in added:  # the finding's confidence against the flight-to-flight spread, with the final values
+        a["confidence"] = _confidence(model, data, theta, theta_start, a["effect"], cfg, n_files, sigma, final)
+    nuis_rec = _nuisance_summary(model, theta, theta_start, final, cfg, n_files) if nuis else {}
     t_end = time.perf_counter()
     return LoopResult(model, data, theta_start, theta, free_names, added, iterations, final, err_before, err_after,
                       diag_before, diag_after, unexpl, cv0["pred"], cv1["pred"], list(folds), fold_kind, sigma,
-                      {"total": t_end - t_start, "selection": t_loop - t_fit, "final": t_end - t_loop}, cfg)
+                      {"total": t_end - t_start, "selection": t_loop - t_fit, "final": t_end - t_loop}, cfg,
+                      nuis_rec, search_rec)
+
+
+def _added_record(c: Effect, chosen: dict[str, Any], it: int, table: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    return {"key": c.key, "name": c.name, "effect": c, "improvement": chosen["improvement"],
+            "heldout_cost_before": chosen["heldout_cost_current"], "heldout_cost_after": chosen["heldout_cost"],
+            "delta_bic": chosen["delta_bic"], "delta_aic": chosen["delta_aic"],
+            "fold_improvements": chosen["fold_improvements"], "params_at_addition": dict(chosen["params"]),
+            "stderr_at_addition": dict(chosen["stderr"]), "iteration": it, "at_bound": chosen["at_bound"],
+            "alternatives": [{"key": r["key"], "improvement": r["improvement"],
+                              "significant": r["significant"]} for r in table if r is not chosen]}
+
+
+def _confidence(model: GreyBoxModel, data: ModelData, theta: np.ndarray, theta_start: np.ndarray, effect: Effect,
+                cfg: LoopConfig, n_files: int, sigma: np.ndarray, final: FitResult | None = None) -> dict[str, Any] | None:
+    """The spread test of an added effect at the final values, plus (several files) the per-file estimates:
+    each file's change fitted on its own samples (its nuisance free, the rest at the final values), their
+    mean, standard deviation, t = mean / (sd / sqrt(n)) and whether all have the sign of the pooled change."""
+    st = _spread_stats(model, theta, theta_start, effect.params, cfg.spread, n_files, final)
+    if st is None:
+        return None
+    p = st["param"]
+    if n_files >= 2:
+        per = []
+        nm = model if isinstance(model, GroupNuisanceModel) else None
+        base = nm.base if nm is not None else model
+        i_b = int(base.index([p])[0])
+        ref = (nm.theta_of(theta_start, -1) if nm is not None else theta_start)[i_b]
+        for g, idx, sub, f in group_parts(data):
+            if not sub.use.any():
+                continue
+            tg = nm.theta_of(theta, g) if nm is not None else np.array(theta, dtype=float)
+            free_g = list(effect.params) + (list(nm.nuisance) if nm is not None else [])
+            r = fit(base, sub, tg, free_g, sigma=sigma, max_nfev=cfg.cv_nfev * 2, uncertainty=False)
+            per.append({"file": f, "change": float(r.values[p] - ref)})
+        ch = np.array([x["change"] for x in per])
+        if ch.size >= 2:
+            sd = float(np.std(ch, ddof=1))
+            st["per_flight"] = per
+            st["per_flight_mean"] = float(ch.mean())
+            st["per_flight_std"] = sd
+            st["per_flight_t"] = float(ch.mean() / (sd / math.sqrt(ch.size))) if sd > 0 else float("inf")
+            st["same_sign"] = bool(np.all(np.sign(ch) == np.sign(st["change"])))
+    return st
+
+
+def _nuisance_summary(model: GreyBoxModel, theta: np.ndarray, theta_start: np.ndarray, final: FitResult,
+                      cfg: LoopConfig, n_files: int) -> dict[str, Any]:
+    """Per-file values of the nuisance parameters and, against a calibration's nuisance spread, the test of
+    their mean deviation (a consistent shift of e.g. the mass over the diagnosed flights)."""
+    if not isinstance(model, GroupNuisanceModel):
+        return {}
+    out: dict[str, Any] = {}
+    for q in model.nuisance:
+        i = model._base_idx[q]
+        shared = float(theta[i])
+        rows = []
+        for g in model.groups:
+            n = f"{q}@flight{g}"
+            d = float(theta[model.index([n])[0]])
+            rows.append({"flight": g, "file": model.files.get(g), "deviation": d, "value": shared + d,
+                         "stderr": final.stderr.get(n)})
+        devs = np.array([r["deviation"] for r in rows])
+        sp = model.base.spec(q)
+        rec: dict[str, Any] = {"shared": shared, "unit": sp.unit, "per_flight": rows,
+                               "mean_deviation": float(devs.mean()) if devs.size else 0.0,
+                               "std_deviation": float(np.std(devs, ddof=1)) if devs.size >= 2 else None}
+        if sp.path == "mass":  # the deviation as a fraction of the vehicle's (shared) mass
+            rec["relative_to_mass"] = sp.factor * rec["mean_deviation"] / (sp.offset + sp.factor * shared)
+        st = spread_test(rec["mean_deviation"], (cfg.spread or {}).get(q), n_files)
+        if st is not None:
+            rel = abs(rec["mean_deviation"]) / float(model.base.spec(q).scale)
+            st["finding"] = bool(st["z"] >= cfg.spread_sigmas and st["confidence"] >= (cfg.min_confidence or 0.0)
+                                 and rel >= cfg.min_change)
+            st["same_sign"] = bool(np.all(np.sign(devs) == np.sign(rec["mean_deviation"])))
+            rec["vs_baseline"] = st
+        out[q] = rec
+    return out
+
+
+def _search(model: GreyBoxModel, data: ModelData, theta0: np.ndarray, free0: list[str], theta_g: np.ndarray,
+            free_g: list[str], added: list[dict[str, Any]], folds: Sequence[np.ndarray], first: dict[str, Any],
+            cfg: LoopConfig, n_files: int, allowed: set[str] | None):
+    """Step 6 of the module docstring. Returns (theta, free, added, record)."""
+    sigma = first["sigma"]
+    cv_empty = float(first["cv"]["costs"].sum())
+    n_eff = max(float(first["n_eff"]), 2.0)
+    scores = first["scores"]
+    greedy = [a["key"] for a in added]
+    cands = {c.key: c for c in model.candidates(data, exclude=list(cfg.exclude))
+             if allowed is None or c.key in allowed or c.name in allowed}
+    ranked = [k for k in sorted(scores, key=lambda k: -scores[k])
+              if k in cands and scores[k] >= cfg.min_score and k not in first.get("within_spread", ())]
+    pool = [k for k in greedy if k in cands]
+    for k in ranked:
+        if len(pool) >= max(cfg.search_top, len(greedy)):
+            break
+        if k not in pool:
+            pool.append(k)
+    size = min(max(cfg.search_size, len(greedy)), len(pool))
+    sets = [frozenset(S) for r in range(1, size + 1) for S in itertools.combinations(pool, r)]
+    if not sets:
+        return theta_g, free_g, added, None
+    # linearised ranking of every set from one Jacobian at the nominal fit
+    rows = np.concatenate([np.arange(a, b, row_step(data)) for a, b in data.segments])
+    rows = rows[data.use[rows]]
+    e = (residuals(model, data, theta0)[rows] / sigma).ravel()
+    pnames = list(dict.fromkeys(p for k in pool for p in cands[k].params))
+    J = model.jacobian(theta0, data, list(free0) + pnames)[rows] / sigma[None, :, None]
+    J = J.reshape(-1, J.shape[-1])
+    nf = len(free0)
+    if nf:
+        Q, _ = np.linalg.qr(J[:, :nf])
+        e_p = e - Q @ (Q.T @ e)
+        Jp = J[:, nf:] - Q @ (Q.T @ J[:, nf:])
+    else:
+        e_p, Jp = e, J
+    col = {n: i for i, n in enumerate(pnames)}
+    e0 = max(float(e_p @ e_p), 1e-300)  # the empty set's cost (nominal parameters refitted)
+    lin = {}
+    for S in sets:
+        ps = [p for k in S for p in cands[k].params]
+        A = Jp[:, [col[p] for p in ps]]
+        coef, *_ = np.linalg.lstsq(A, e_p, rcond=None)
+        r = e_p - A @ coef
+        lin[S] = n_eff * math.log(max(float(r @ r), 1e-300 * e0) / e0) + len(ps) * math.log(n_eff)
+    gset = frozenset(greedy)
+    refine = sorted(sets, key=lambda S: lin[S])[: cfg.search_refine]
+    # every single effect of the pool, and the greedy set and its subsets, are always scored (an invalid
+    # greedy set falls back to a valid part; a single effect hidden behind better-fitting sets is not missed)
+    refine += [frozenset([k]) for k in pool]
+    refine += [frozenset(S) for r in range(1, len(greedy) + 1) for S in itertools.combinations(greedy, r)
+               if frozenset(S) in lin]
+    memo = dict(first["fits"])
+    th_guess = np.array(theta0, dtype=float)
+    for k in pool:  # warm starts: the greedy values, else the single-effect fits
+        idx = model.index(cands[k].params)
+        if k in greedy:
+            th_guess[idx] = theta_g[idx]
+        elif frozenset([k]) in memo:
+            th_guess[idx] = memo[frozenset([k])][0].theta[idx]
+
+    def evaluate(S: frozenset) -> dict[str, Any]:
+        ps = [p for k in sorted(S) for p in cands[k].params]
+        if S in memo:
+            fr, cv = memo[S]
+        else:
+            start = np.array(theta0, dtype=float)
+            idx = model.index(ps)
+            start[idx] = th_guess[idx]
+            fr = fit(model, data, start, list(free0) + ps, sigma=sigma, max_nfev=cfg.max_nfev)
+            cv = cross_validate(model, data, fr.theta, list(free0) + ps, folds, sigma, cfg.cv_nfev)
+            memo[S] = (fr, cv)
+        J_cv = float(cv["costs"].sum())
+        score = n_eff * math.log(max(J_cv, 1e-300) / max(cv_empty, 1e-300)) + len(ps) * math.log(n_eff)
+        imp = 1.0 - J_cv / max(cv_empty, 1e-300)
+        wins = float(np.mean(cv["costs"] < first["cv"]["costs"]))
+        checks = {k: _check_candidate(model, cfg, fr, theta0, cands[k], n_files) for k in S}
+        why = [f"{k}: {w}" for k, ch in checks.items() for w in ch["why"]]
+        if imp < cfg.min_improvement:
+            why.append(f"held-out improvement < {cfg.min_improvement:g}")
+        if wins < cfg.min_fold_fraction:
+            why.append(f"improves in < {cfg.min_fold_fraction:g} of the folds")
+        if score >= -cfg.bic_margin:
+            why.append("held-out BIC does not improve")
+        return {"set": sorted(S), "heldout_cost": J_cv, "improvement": imp, "fold_wins": wins, "score": score,
+                "linearised_score": lin.get(S), "valid": not why, "rejected_because": why,
+                "params": {p: float(fr.theta[model.index([p])[0]]) for p in ps}, "_fit": fr, "_cv": cv,
+                "_checks": checks}
+
+    evals = [evaluate(S) for S in dict.fromkeys(refine)]
+    valid = [r for r in evals if r["valid"]]
+    best = min(valid, key=lambda r: r["score"]) if valid else None
+    g_eval = next((r for r in evals if frozenset(r["set"]) == gset), None)
+    g_score = g_eval["score"] if g_eval is not None else 0.0  # the empty greedy set scores 0
+    g_valid = g_eval is None or g_eval["valid"]
+    best_set = frozenset(best["set"]) if best is not None else frozenset()
+    agree = best_set == gset
+    # the search's set replaces the greedy one when it scores better by the margin, or when the greedy set
+    # fails the acceptance tests under the search's common channel weights (then even by the empty set)
+    adopt = not agree and (not g_valid or (best is not None and best["score"] < g_score - cfg.search_margin))
+    rec = {"pool": pool, "max_size": size, "n_sets": len(sets), "greedy": greedy,
+           "greedy_score": g_score if gset else 0.0, "greedy_valid": bool(g_valid), "best": sorted(best_set),
+           "best_score": best["score"] if best is not None else 0.0, "agree": agree, "adopted": bool(adopt),
+           "margin": cfg.search_margin,
+           "candidates": [{k: v for k, v in r.items() if not k.startswith("_")} for r in sorted(evals, key=lambda r: r["score"])]}
+    msg = ("greedy and set search agree" if agree else
+           f"greedy selection {', '.join(greedy) or 'none'} and set search {', '.join(sorted(best_set)) or 'none'} "
+           "disagree" + ("" if g_valid or g_eval is None else " (the greedy set fails the acceptance tests: "
+                         + "; ".join(g_eval["rejected_because"]) + ")")
+           + ("; the search's set is used" if adopt else "; the greedy set is kept (within the margin)"))
+    rec["statement"] = msg
+    _say(cfg, msg)
+    if not adopt:
+        return theta_g, free_g, added, rec
+    if not best_set:
+        return np.array(theta0, dtype=float), list(free0), [], rec
+    # rebuild the added records for the adopted set: members ordered by their single-effect linearised score,
+    # each record's improvement is over the set of the members before it
+    order = sorted(best_set, key=lambda k: lin.get(frozenset([k]), 0.0))
+    new_added: list[dict[str, Any]] = []
+    prev_cost, prev_folds = cv_empty, first["cv"]["costs"]
+    prev_fit_cost = first["cost_full"]
+    for j, k in enumerate(order):
+        S = frozenset(order[: j + 1])
+        r = next((x for x in evals if frozenset(x["set"]) == S), None) or evaluate(S)
+        fr, cv = r["_fit"], r["_cv"]
+        c = cands[k]
+        pk = len(c.params)
+        dbic = n_eff * math.log(max(fr.cost, 1e-300) / max(prev_fit_cost, 1e-300)) + pk * math.log(n_eff)
+        daic = n_eff * math.log(max(fr.cost, 1e-300) / max(prev_fit_cost, 1e-300)) + 2 * pk
+        chosen = {"improvement": 1.0 - r["heldout_cost"] / max(prev_cost, 1e-300), "heldout_cost_current": prev_cost,
+                  "heldout_cost": r["heldout_cost"], "delta_bic": dbic, "delta_aic": daic,
+                  "fold_improvements": (1.0 - cv["costs"] / np.maximum(prev_folds, 1e-300)).tolist(),
+                  "params": {n: fr.values[n] for n in c.params}, "stderr": {n: fr.stderr[n] for n in c.params},
+                  "at_bound": r["_checks"][k]["at_bound"]}
+        rec_k = _added_record(c, chosen, 0, [])
+        rec_k["selected_by"] = "set search"
+        rec_k["alternatives"] = [{"key": "+".join(x["set"]), "improvement": x["improvement"], "significant": x["valid"]}
+                                 for x in evals if x is not r and len(x["set"]) == j + 1][:3]
+        new_added.append(rec_k)
+        prev_cost, prev_folds, prev_fit_cost = r["heldout_cost"], cv["costs"], fr.cost
+    assert best is not None
+    fr_best = best["_fit"]
+    return fr_best.theta, list(free0) + [p for k in order for p in cands[k].params], new_added, rec
+
+
+def report_extra(result: LoopResult) -> dict[str, Any]:
+    """Top-level report entries of the nuisance and the set search (pass as ``build_report(..., extra=)``):
+    ``nuisance`` (:attr:`LoopResult.nuisance`) and ``selection_search`` (:attr:`LoopResult.search`)."""
+    out: dict[str, Any] = {}
+    if result.nuisance:
+        out["nuisance"] = result.nuisance
+    if result.search is not None:
+        out["selection_search"] = result.search
+    return out
 
 
 # ------------------------------------------------------------------------------------------- pipeline
 def effect_spread(model: GreyBoxModel, parts: Sequence[ModelData], theta: np.ndarray,
                   config: LoopConfig | None = None) -> dict[str, dict[str, float]]:
-    """Flight-to-flight spread of every candidate effect under the calibration ``theta``: each candidate is
-    fitted alone (as a change from ``theta``) on each baseline file; returns {param: {"std", "mean", "n"}}
-    over the files (needs >= 3 files). :func:`diagnose` accepts an effect only when its change exceeds
-    ``spread_sigmas`` of this spread, so ordinary differences between normal flights are not reported."""
+    """Flight-to-flight spread of every candidate effect under the calibration ``theta`` (base layout): each
+    candidate is fitted alone (as a change from ``theta``) on each baseline file, together with that file's
+    nuisance parameters (``config.nuisance``: their per-flight variation is then not part of the spread, and
+    effects in :func:`nuisance_conflict` get none); returns {param: {"std", "mean", "n"}} over the files
+    (needs >= 3 files). :func:`diagnose` accepts an effect only when its change exceeds ``spread_sigmas`` of
+    this spread (standard error over the diagnosed files, :func:`spread_test`), so ordinary differences
+    between normal flights are not reported."""
     cfg = config or LoopConfig()
     if len(parts) < 3:
         return {}
+    nuis = [q for q in (cfg.nuisance or ()) if q in model.names]
     vals: dict[str, list[float]] = {}
     for d in parts:
-        sigma = channel_sigma(residuals(model, d, theta), d.use)
+        th = np.asarray(theta, dtype=float)
+        if nuis:  # the file's own nuisance first (cheap), then every candidate with it
+            th = fit(model, d, th, nuis, max_nfev=cfg.cv_nfev * 2, uncertainty=False).theta
+        sigma = channel_sigma(residuals(model, d, th), d.use)
         for c in model.candidates(d):
-            fr = fit(model, d, theta, list(c.params), sigma=sigma, max_nfev=cfg.cv_nfev * 2, uncertainty=False)
+            if nuis and nuisance_conflict(model, c, nuis):
+                continue
+            fr = fit(model, d, th, list(c.params) + nuis, sigma=sigma, max_nfev=cfg.cv_nfev * 2, uncertainty=False)
             for p in c.params:
                 vals.setdefault(p, []).append(fr.values[p] - float(theta[model.index([p])[0]]))
     return {p: {"std": float(np.std(v, ddof=1)), "mean": float(np.mean(v)), "n": len(v)} for p, v in vals.items()

@@ -52,7 +52,7 @@ class MarineModel(GreyBoxModel):
 
     kind = "marine"
     body_frame = "FRD"
-    channels = ("du", "dv", "dw", "dp", "dq", "dr")
+    channels: tuple[str, ...] = ("du", "dv", "dw", "dp", "dq", "dr")
     units = {"du": "m/s^2", "dv": "m/s^2", "dw": "m/s^2", "dp": "rad/s^2", "dq": "rad/s^2", "dr": "rad/s^2"}
 
     def __init__(self, vehicle: str = "rov", params: Any = None):

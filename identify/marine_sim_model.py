@@ -176,6 +176,10 @@ class MarineSimModel(MarineModel):
         self._last: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._last_jac: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
+    #: loop settings the CLI uses for the marine vehicles (each least-squares iteration costs one simulation
+    #: per free parameter; the fits start warm from the current estimate)
+    LOOP_SETTINGS: dict[str, Any] = {"max_nfev": 15, "cv_nfev": 4, "screen_top": 3}
+
     #: windows are simulated in batches of this many (the last one padded to 1/8, 1/4, 1/2 or all of it), so
     #: logs of any length share a few compiled functions
     CHUNK_WINDOWS = 64

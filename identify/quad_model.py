@@ -34,6 +34,21 @@ CF_V_REF = qd.CF_V_REF
 CF_ROTOR_RADIUS = qd.CF_ROTOR_RADIUS
 
 
+def _pad_rows(a: np.ndarray) -> np.ndarray:
+    """``a`` (N, ...) padded with copies of its last row to a bucket length (a multiple of 2^(floor(log2 N) - 2),
+    at least 256: at most 25 % longer), so the jitted per-sample dynamics compiles once per bucket instead of
+    once per log length (about 0.4 s per shape)."""
+    a = np.asarray(a)
+    n = a.shape[0]
+    if n == 0:
+        return a
+    block = max(64, 2 ** max(int(math.floor(math.log2(n))) - 2, 0))
+    m = max(256, -(-n // block) * block)
+    if m == n:
+        return a
+    return np.concatenate([a, np.repeat(a[-1:], m - n, axis=0)], axis=0)
+
+
 def enable_x64() -> Any:
     """Import JAX with float64 enabled (the identification works in float64); returns the ``jax`` module."""
     import jax
@@ -241,6 +256,7 @@ class QuadModel(GreyBoxModel):
         self.effects = E
         self.nominal_free = []
         self._terms_fn: Any = None
+        self._thrust_fn: Any = None
 
     # -- parameters
     @property
@@ -283,10 +299,12 @@ class QuadModel(GreyBoxModel):
         jax = enable_x64()
         import jax.numpy as jnp
 
-        w = self.rotor_speeds(cmd)
-        X = self._states(cmd.shape[0], h, None)
-        f = jax.vmap(lambda wi, xi: qd.rotor_thrusts(wi, xi, self.params))
-        return np.asarray(f(jnp.asarray(w), jnp.asarray(X)))
+        n = cmd.shape[0]
+        w = _pad_rows(self.rotor_speeds(cmd))
+        X = _pad_rows(self._states(n, h, None))
+        if self._thrust_fn is None:
+            self._thrust_fn = jax.jit(jax.vmap(qd.rotor_thrusts, in_axes=(0, 0, None)))
+        return np.asarray(self._thrust_fn(jnp.asarray(w), jnp.asarray(X), self.params))[:n]
 
     def pattern(self, F0: np.ndarray) -> np.ndarray:
         """Commanded-pattern channels (N, 3): centre of thrust x, y [m] and yaw moment arm [m] (model frame)."""
@@ -310,7 +328,9 @@ class QuadModel(GreyBoxModel):
 
     def _cache(self, data: ModelData) -> dict:
         c = data.meta.get("_quad_cache")
-        if c is None or c.get("model") is not self or c.get("params") is not self.params:
+        # the cache belongs to one ModelData: subset() / concat_data() copy ``meta``, so check the owner too
+        if (c is None or c.get("model") is not self or c.get("params") is not self.params
+                or c.get("owner") != id(data) or c["T0"].shape[0] != data.n):
             cmd = data.inputs["cmd"]
             n = cmd.shape[0]
             h = data.inputs.get("h")
@@ -325,14 +345,15 @@ class QuadModel(GreyBoxModel):
                 VB[:, 0] = vb[:, 0]
                 VB[:, 1] = -vb[:, 1] if self.body_frame == "FRD" else vb[:, 1]
             VB[:, 2] = vz  # up in both: FLU body z (thrust axis) ~ world up
-            c = {"model": self, "params": self.params, "F0": F0, "T0": F0.sum(axis=1), "W": self.rotor_speeds(cmd),
+            c = {"model": self, "params": self.params, "owner": id(data), "F0": F0, "T0": F0.sum(axis=1), "W": self.rotor_speeds(cmd),
                  "X": self._states(n, h, vz), "V": V, "VB": VB}
             data.meta["_quad_cache"] = c
         return c
 
     def _terms(self):
-        """Jitted per-sample dynamics terms: (S (N,4), f_world (N,3), f_body (N,3), tau_0 (N,3),
-        tau_unit (N,4,3), drag (N,3)) for (params, X, W, V, VB)."""
+        """Jitted per-sample dynamics terms for (params, X, W, V, VB, F0, T0): the true thrust sum
+        ``sum_i S_i F0_i`` (N,) [N], the drag + effect force along the thrust axis (N,) [N] and the commanded
+        pattern (N, 3) that balances the true torques (see the class docstring)."""
         if self._terms_fn is None:
             jax = enable_x64()
             import jax.numpy as jnp
@@ -340,7 +361,10 @@ class QuadModel(GreyBoxModel):
             from sixdof.dynamics.mixer import allocation_matrix
             from sixdof.dynamics.quad_effects import effect_wrench, rotor_thrust_scale
 
-            def one(p, x, w, v, vb):
+            rx, ry = jnp.asarray(self.rotor_xy[:, 0]), jnp.asarray(self.rotor_xy[:, 1])
+            km = jnp.asarray(self.yaw_per_thrust)
+
+            def one(p, x, w, v, vb, F0, T0):
                 S = rotor_thrust_scale(x, p, v)
                 z4 = jnp.zeros(4)
                 f_w, f_b, tau0 = effect_wrench(x, z4, vb, p)
@@ -350,9 +374,14 @@ class QuadModel(GreyBoxModel):
                     e = z4.at[i].set(1.0)
                     unit.append(A[1:, i] / A[0, i] + effect_wrench(x, e, vb, p)[2] - tau0)
                 drag = qd.drag_force_body(vb, w, p, p.ground_altitude + x[2])
-                return S, f_w, f_b, tau0, jnp.stack(unit), drag
+                # commanded pattern that balances the true torques: M F0' = [T0, -tau_0]
+                M = jnp.concatenate([jnp.ones((1, 4)), jnp.stack(unit, axis=1) * S[None, :]], axis=0)
+                F0p = jnp.linalg.solve(M, jnp.concatenate([T0[None], -tau0]))
+                Tp = jnp.maximum(jnp.sum(F0p), 1e-12)
+                pat = jnp.stack([F0p @ rx, F0p @ ry, F0p @ km]) / Tp
+                return jnp.sum(S * F0), drag[2] + f_b[2] + f_w[2], pat
 
-            self._terms_fn = jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0, 0)))
+            self._terms_fn = jax.jit(jax.vmap(one, in_axes=(None, 0, 0, 0, 0, 0, 0)))
         return self._terms_fn
 
     @staticmethod
@@ -378,18 +407,24 @@ class QuadModel(GreyBoxModel):
             out[i0:i1] = 0.5 * (prev + Fbar)
         return out
 
-    def predict(self, theta: np.ndarray, data: ModelData) -> np.ndarray:
+    #: parameters :meth:`predict` accepts per sample (``per_sample``): the per-file nuisance fast path of
+    #: :class:`~sixdof.identify.loop.GroupNuisanceModel`
+    per_sample_params = ("mass_change",)
+
+    def predict(self, theta: np.ndarray, data: ModelData,
+                per_sample: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
+        """Raw channels (N, 4); ``per_sample`` {"mass_change": (N,)} replaces that parameter sample by sample
+        (the mass enters only the thrust channel's division)."""
         c = self._cache(data)
         p = self.vehicle_params(theta, keep_neutral=True, validate=False)
-        S, f_w, f_b, tau0, unit, drag = (np.asarray(a) for a in self._terms()(p, c["X"], c["W"], c["V"], c["VB"]))
+        n_ = data.n
+        if "padded" not in c:
+            c["padded"] = tuple(_pad_rows(c[k]) for k in ("X", "W", "V", "VB", "F0", "T0"))
+        thrust, fz, pat = (np.asarray(a)[:n_] for a in self._terms()(p, *c["padded"]))
         # vertical channel: sum of true thrusts through the motor lag, drag and external force along the axis
-        Fsum = self._lag((S * c["F0"]).sum(axis=1), float(p.motor_tau), data)
-        f = (Fsum + drag[:, 2] + f_b[:, 2] + f_w[:, 2]) / float(p.mass)
-        # commanded pattern that balances the true torques: M F0 = [T0, -tau_0]
-        n = S.shape[0]
-        M = np.empty((n, 4, 4))
-        M[:, 0, :] = 1.0
-        M[:, 1:, :] = np.transpose(unit, (0, 2, 1)) * S[:, None, :]
-        rhs = np.concatenate([c["T0"][:, None], -tau0], axis=1)
-        F0p = np.linalg.solve(M, rhs[:, :, None])[:, :, 0]
-        return np.concatenate([f[:, None], self.pattern(F0p)], axis=1)
+        mass: Any = float(p.mass)
+        if per_sample and "mass_change" in per_sample:
+            sp = self.spec("mass_change")
+            mass = sp.offset + sp.factor * np.asarray(per_sample["mass_change"], dtype=float)
+        f = (self._lag(thrust, float(p.motor_tau), data) + fz) / mass
+        return np.concatenate([f[:, None], pat], axis=1)

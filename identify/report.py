@@ -177,37 +177,142 @@ _HINTS = {
 }
 
 
+def _confidence_text(c: dict[str, Any] | None) -> str:
+    """" (z = 4.8 against the flight-to-flight spread of 7 baseline flights, 3 flights pooled; 99.7 %
+    confidence)" from a ``confidence`` / ``vs_baseline`` record; "" without one."""
+    if not c or c.get("z") is None:
+        return ""
+    nf = int(c.get("n_flights") or 1)
+    pooled = f", {nf} flights pooled" if nf > 1 else ""
+    conf = c.get("confidence")
+    ctext = f"; {100 * conf:.1f} % confidence" if conf is not None and conf < 0.9995 else "; > 99.9 % confidence"
+    return (f" (z = {c['z']:.1f} against the flight-to-flight spread of {c.get('n_baseline')} baseline flights"
+            f"{pooled}{ctext})")
+
+
+def _per_flight_text(e: dict[str, Any]) -> str | None:
+    """"rotor_thrust_loss@3 per flight: -5.1, -5.8, -5.3 % (the same sign in all 3)" or None."""
+    c = e.get("confidence") or {}
+    per = c.get("per_flight")
+    if not per:
+        return None
+    pct = str(c.get("param", "")).startswith("thrust_factor")
+    vals = ", ".join(f"{100 * x['change']:+.1f}" if pct else _fmt(x["change"], 3) for x in per)
+    same = "the same sign in all" if c.get("same_sign") else "not the same sign in all"
+    return f"{e['key']} per flight: {vals}{' %' if pct else ''} ({same} {len(per)})"
+
+
+def _nuisance_finding(q: str, rec: dict[str, Any]) -> tuple[str | None, str | None]:
+    """(finding sentence or None, caveat or None) for a per-flight nuisance's shift against the baseline."""
+    vb = rec.get("vs_baseline")
+    if not vb:
+        return None, None
+    dev = float(rec.get("mean_deviation", 0.0))
+    if q == "mass_change":
+        rel = rec.get("relative_to_mass")
+        amount = f"{1000 * abs(dev):.1f} g" if rec.get("unit") == "kg" else f"{100 * abs(dev):.1f} % of the nominal mass"
+        share = f"{100 * abs(rel):.1f} % " if rel is not None else ""
+        if dev > 0:
+            text = (f"the flights need {share}more thrust for their weight than the baseline flights (as if {amount} "
+                    "heavier): look for added payload, a weaker battery, or propellers or motors that give less thrust")
+        else:
+            text = (f"the flights need {share}less thrust for their weight than the baseline flights (as if {amount} "
+                    "lighter): look for missing payload, a fresher battery, or propellers that give more thrust")
+    else:
+        text = f"{q.replace('_', ' ')} differs from the baseline flights by {_fmt(dev, 3)} {unit_text(rec.get('unit'))}"
+    if vb.get("finding"):
+        return text + _confidence_text(vb), None
+    if float(vb.get("z", 0.0)) < 2.0:  # unremarkable
+        return None, None
+    return None, (f"{text} - not a finding: z = {float(vb.get('z', 0.0)):.1f} against the flight-to-flight spread "
+                  f"over {vb.get('n_flights')} flight(s), below the acceptance "
+                  f"({100 * float(vb.get('confidence', 0.0)):.1f} % confidence)")
+
+
+def _near_miss(rep: dict[str, Any], br: dict[str, Any] | None, z_min: float = 2.0) -> str | None:
+    """"rotor_thrust_loss@3 (thrust_factor_3 = 0.957) comes close (z = 4.4, 98.9 % confidence)" when the best
+    rejected candidate failed only the flight-to-flight spread test with z >= ``z_min``, else None."""
+    if not br or not br.get("rejected_because") or (br.get("improvement") or 0.0) <= 0:
+        return None
+    if not all("flight-to-flight spread" in w for w in br["rejected_because"]):
+        return None
+    st = None
+    for it in reversed((rep.get("selection") or {}).get("iterations", [])):
+        st = next((r.get("spread_test") for r in it.get("evaluated", []) if r.get("key") == br["key"]), None)
+        if st:
+            break
+    if not st or st.get("z", 0.0) < z_min:
+        return None
+    vals = ", ".join(f"{k} = {_fmt(v, 3)}" for k, v in (br.get("params") or {}).items())
+    return (f"{br['key']} ({vals}) comes close (z = {st['z']:.1f}, {100 * st['confidence']:.1f} % confidence "
+            "against the normal flights)")
+
+
+def _marine_finding(e: dict[str, Any], ref: str, conf: str) -> str | None:
+    """The sentence of a marine effect (fin pair, current, buoyancy), or None for the generic text."""
+    vals = {p["name"]: p for p in e.get("parameters", [])}
+    if e.get("name") == "fin_effectiveness":
+        fin = e.get("fin", "fin")
+        p = vals.get(f"fin_effectiveness_{fin}")
+        if p is None:
+            return None
+        rel = float(p["value"]) / float(p.get("baseline", 1.0) or 1.0) - 1.0
+        what = "rudder fins" if fin == "rudder" else "stern planes"
+        return (f"the {what} give {abs(100 * rel):.0f} % {'less' if rel < 0 else 'more'} lift than in {ref}{conf}: "
+                f"look for a damaged, bent or fouled {'rudder fin' if fin == 'rudder' else 'stern plane'} or a "
+                "slipping fin linkage")
+    if e.get("name") == "ocean_current" and "current_n" in vals:
+        n = float(vals["current_n"]["value"]) - float(vals["current_n"].get("baseline", 0.0) or 0.0)
+        ea = float(vals["current_e"]["value"]) - float(vals["current_e"].get("baseline", 0.0) or 0.0)
+        towards = math.degrees(math.atan2(ea, n)) % 360.0
+        return (f"a water current of {math.hypot(n, ea):.2f} m/s towards {towards:.0f} deg (north {n:.2f}, east "
+                f"{ea:.2f} m/s) that the log does not declare{conf}")
+    if e.get("name") == "buoyancy_offset" and "buoyancy_offset" in vals:
+        p = vals["buoyancy_offset"]
+        d = float(p["value"]) - float(p.get("baseline", 0.0) or 0.0)
+        return (f"the vehicle is {abs(d):.1f} N {'more' if d > 0 else 'less'} buoyant than in {ref}{conf}: "
+                + ("check for trapped air or lost ballast" if d > 0 else "check for flooding or added ballast"))
+    return None
+
+
 def _finding(e: dict[str, Any], role: str) -> str:
     ref = "the baseline flights" if role == "diagnosis" else "nominal"
+    conf = _confidence_text(e.get("confidence"))
+    marine = _marine_finding(e, "the baseline logs" if role == "diagnosis" else "the nominal model", conf)
+    if marine is not None:
+        return marine
     if "rotor" in e and e.get("thrust_factor") is not None:
         p = next((p for p in e["parameters"] if p["name"].startswith("thrust_factor")), None)
         base = p.get("baseline", 1.0) if p else 1.0
         rel = float(e["thrust_factor"]) / float(base or 1.0) - 1.0
         more = "less" if rel < 0 else "more"
-        return (f"rotor {e['rotor']} gives {abs(100 * rel):.0f} % {more} thrust than {ref}: "
+        return (f"rotor {e['rotor']} gives {abs(100 * rel):.0f} % {more} thrust than {ref}{conf}: "
                 + _ROTOR_HINT.format(r=e["rotor"]))
     if "thruster" in e and e.get("thrust_factor") is not None:
         return (f"thruster {e['thruster']} gives {abs(100 * (float(e['thrust_factor']) - 1.0)):.0f} % "
-                f"{'less' if float(e['thrust_factor']) < 1 else 'more'} thrust than nominal: "
+                f"{'less' if float(e['thrust_factor']) < 1 else 'more'} thrust than nominal{conf}: "
                 + _HINTS["thruster_loss"])
     if "offset_m" in e:
         off = e["offset_m"]
         return (f"the centre of mass is shifted by [{1000 * off[0]:.1f}, {1000 * off[1]:.1f}] mm "
-                f"({e.get('offset_frame', '')} x, y) from {ref}: " + _HINTS["com_offset"])
+                f"({e.get('offset_frame', '')} x, y) from {ref}{conf}: " + _HINTS["com_offset"])
     vals = ", ".join(f"{p['name']} = {_fmt(p['value'], 3)} {unit_text(p.get('unit'))}".replace(" -", "")
                      for p in e["parameters"])
     hint = _HINTS.get(e["name"])
-    return f"{e['name'].replace('_', ' ')} ({vals})" + (f": {hint}" if hint else "")
+    return f"{e['name'].replace('_', ' ')} ({vals}){conf}" + (f": {hint}" if hint else "")
 
 
 def verdict(rep: dict[str, Any], near_tie: float = 0.8, small: float = 0.05) -> dict[str, Any]:
     """A plain verdict built from a report: {sentence, caveats [str]}.
 
-    The sentence names the first effect that is a finding (added, no parameter at a bound) with what to look
-    for, and the best alternative that explains it almost as well (held-out improvement >= ``near_tie`` x the
-    finding's, among the candidates of the same iteration). Caveats: parameters at a bound, near-ties, effects
-    that changed the held-out error by less than ``small`` (relative), the gate, and for no finding the best
-    rejected candidate with its reasons."""
+    The sentence names the effects that are findings (added, no parameter at a bound) with their confidence
+    against the flight-to-flight spread and what to look for, the best alternative that explains one almost
+    as well (held-out improvement >= ``near_tie`` x the finding's, among the candidates of the same
+    iteration), and a per-flight nuisance (mass) shift beyond the spread. Caveats: parameters at a bound,
+    near-ties, effects that changed the held-out error by less than ``small`` (relative), the gate, the
+    per-flight estimates of a pooled diagnosis, the independence assumption of pooling, a disagreement of
+    the greedy selection and the set search, nuisance shifts below the acceptance, and for no finding the
+    best rejected candidate with its reasons."""
     role = rep.get("role", "diagnosis")
     caveats: list[str] = []
     gate = rep.get("gate")
@@ -215,30 +320,54 @@ def verdict(rep: dict[str, Any], near_tie: float = 0.8, small: float = 0.05) -> 
         caveats.append(gate["message"])
     caveats += bound_notes(rep)
     found = [e for e in rep.get("effects", []) if not e.get("at_bound")]
-    if found:
-        parts = []
-        for k, e in enumerate(found):
-            s = _finding(e, role)
-            alts = [a for a in e.get("alternatives", [])
-                    if a.get("improvement", 0.0) >= near_tie * e["improvement"]["heldout_relative"] > 0]
-            if alts:
-                s += f"; {alts[0]['key']} explains it almost as well"
-                caveats.append(f"near-tie: {alts[0]['key']} improves the held-out error by "
-                               f"{100 * alts[0]['improvement']:.1f} % against {100 * e['improvement']['heldout_relative']:.1f} % "
-                               f"for {e['key']}")
-            if e["improvement"]["heldout_relative"] < small:
-                caveats.append(f"{e['key']} changed the held-out error little "
-                               f"({100 * e['improvement']['heldout_relative']:.1f} %)")
-            parts.append(s if k == 0 else "also " + s)
-        sentence = "; ".join(parts) + "."
+    parts = []
+    for k, e in enumerate(found):
+        s = _finding(e, role)
+        alts = [a for a in e.get("alternatives", [])
+                if a.get("improvement", 0.0) >= near_tie * e["improvement"]["heldout_relative"] > 0]
+        if alts:
+            s += f"; {alts[0]['key']} explains it almost as well"
+            caveats.append(f"near-tie: {alts[0]['key']} improves the held-out error by "
+                           f"{100 * alts[0]['improvement']:.1f} % against {100 * e['improvement']['heldout_relative']:.1f} % "
+                           f"for {e['key']}")
+        if e["improvement"]["heldout_relative"] < small:
+            caveats.append(f"{e['key']} changed the held-out error little "
+                           f"({100 * e['improvement']['heldout_relative']:.1f} %)")
+        pf = _per_flight_text(e)
+        if pf:
+            caveats.append(pf)
+        parts.append(s)
+    for q, rec in (rep.get("nuisance") or {}).items():
+        ns, cav = _nuisance_finding(q, rec)
+        if ns:
+            parts.append(ns)
+        if cav:
+            caveats.append(cav)
+    if parts:
+        sentence = "; ".join(p if k == 0 else "also " + p for k, p in enumerate(parts)) + "."
         sentence = sentence[0].upper() + sentence[1:]
     else:
         what = "the baseline flights" if role == "diagnosis" else "the nominal model"
-        sentence = f"No effect found: this log is consistent with {what}."
+        n = int((rep.get("pooled") or {}).get("n_flights") or 1)
+        sentence = f"No effect found: {'these flights are' if n > 1 else 'this log is'} consistent with {what}."
         br = rep.get("best_rejected_candidate")
+        near = _near_miss(rep, br)
+        if near:
+            sentence = (f"No finding beyond the normal flight-to-flight variation, but {near}: "
+                        + ("more flights of this condition pooled (--pool) would decide."
+                           if n == 1 else "more flights would decide."))
         if br and br.get("improvement") is not None and br["improvement"] > 0:
             caveats.append(f"closest candidate {br['key']} (held-out improvement {100 * br['improvement']:.1f} %) "
                            "rejected: " + "; ".join(br.get("rejected_because") or []))
+    n_pool = max([int((e.get("confidence") or {}).get("n_flights") or 1) for e in found]
+                 + [int((rep.get("pooled") or {}).get("n_flights") or 1)])
+    if n_pool > 1:
+        caveats.append(f"pooled over {n_pool} flights: the confidence assumes they vary independently like the "
+                       "baseline flights (e.g. battery re-seated between flights); flights flown back to back share "
+                       "part of their deviation and the confidence is then optimistic")
+    ss = rep.get("selection_search")
+    if ss and not ss.get("agree", True):
+        caveats.append("selection is path-dependent here: " + str(ss.get("statement", "")))
     return {"sentence": sentence, "caveats": caveats}
 
 
@@ -289,8 +418,127 @@ def validate_report(rep: dict[str, Any]) -> list[str]:
 
 
 # ------------------------------------------------------------------------------------------------ plots
+def _residual_curves(result: Any, max_lag_s: float = 5.0) -> dict[str, dict[str, dict[str, Any]]]:
+    """The arrays the residual figures plot, per channel and for "before" / "after" (held-out predictions
+    ``cv_pred_before`` / ``cv_pred_after`` against the filtered measurement, rows in ``data.use``), all in
+    the channel's own units so that a residual that shrank shows as a smaller curve:
+
+    ``rmse``, ``mean`` [unit]; ``t`` [s] and ``r`` [unit] (the residual over the used samples, segments
+    concatenated); ``lags`` [s] and ``acov`` [unit^2], the autocovariance *about zero* (mean not removed,
+    ``acov[0]`` = RMSE^2, a bias a flat floor mean^2), with ``bound`` [unit^2] = 1.96 RMSE^2 / sqrt(n), the 95 % band of white noise of
+    that power; ``f`` [Hz] and ``psd`` [unit^2/Hz] (mean removed, :func:`sixdof.identify.residuals.spectrum`)
+    and ``cum`` [unit^2] = mean^2 + the integral of ``psd`` from 0 to f (its last value ~ RMSE^2, so a bias
+    shows at f = 0)."""
+    from sixdof.identify.residuals import spectrum
+
+    d = result.data
+    segs = [(a, b) for a, b in d.use_segments if b - a >= 4]
+    y = d.y_filtered
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    n = int(sum(b - a for a, b in segs))
+    L = int(min(max(1, round(max_lag_s * d.fs)), max(1, min((b - a for a, b in segs), default=2) // 2)))
+    for j, ch in enumerate(d.channels):
+        fc = d.fc_of(j)
+        out[ch] = {}
+        for which, pred in (("before", result.cv_pred_before), ("after", result.cv_pred_after)):
+            e = np.asarray(y[:, j] - pred[:, j], dtype=float)
+            pieces = [e[a:b] for a, b in segs]
+            r = np.concatenate(pieces) if pieces else np.zeros(0)
+            ms = float(np.mean(r * r)) if r.size else float("nan")
+            acov = np.zeros(L + 1)
+            cnt = np.zeros(L + 1)
+            for p in pieces:
+                m = min(L + 1, p.size)
+                F = np.fft.rfft(p, 2 * p.size)
+                acov[:m] += np.fft.irfft(F * np.conj(F))[:m]
+                cnt[:m] += p.size - np.arange(m)
+            acov /= np.maximum(cnt, 1)  # unbiased per lag: a bias stays a flat mean^2 floor
+            f, P = spectrum(e, segs, d.fs)
+            keep = f <= (fc if fc else 0.5 * d.fs) * 1.5
+            f, P = f[keep], P[keep]
+            mean = float(np.mean(r)) if r.size else float("nan")
+            df = float(f[1] - f[0]) if f.size > 1 else 0.0
+            cum = mean * mean + np.concatenate([[0.0], np.cumsum(0.5 * (P[1:] + P[:-1]) * df)])
+            out[ch][which] = {"rmse": math.sqrt(ms), "mean": mean, "t": np.arange(r.size) / d.fs, "r": r,
+                              "lags": np.arange(L + 1) / d.fs, "acov": acov,
+                              "bound": 1.96 * ms / math.sqrt(max(n, 1)), "f": f, "psd": P, "cum": cum}
+    return out
+
+
+def _unit_sq(unit: str | None) -> str:
+    u = unit_text(unit)
+    return "-" if u == "-" else (f"{u}^2" if u.isalnum() else f"({u})^2")
+
+
+def _residual_figures(result: Any, max_points: int = 6000) -> list[tuple[Any, str]]:
+    """(figure, file name) of residual_acf.png and residual_spectrum.png (see :func:`plot_result`)."""
+    import matplotlib.pyplot as plt
+
+    d = result.data
+    C = len(d.channels)
+    cur = _residual_curves(result)
+    style = {"before": "C3", "after": "C0"}
+    figs = []
+    fig, axes = plt.subplots(2, C, figsize=(3.4 * C, 5.6), squeeze=False)
+    for j, ch in enumerate(d.channels):
+        u = unit_text(d.units.get(ch))
+        top, bot = axes[0, j], axes[1, j]
+        for which in ("before", "after"):
+            c = cur[ch][which]
+            lab = f"{which} RMSE {_fmt(c['rmse'], 3)} {u}".replace(" -", "")
+            step = max(1, c["r"].size // max_points)
+            top.plot(c["t"][::step], c["r"][::step], style[which], lw=0.6, alpha=0.8, label=lab)
+            bot.plot(c["lags"], c["acov"], style[which], lw=0.9, label=lab)
+            bot.axhspan(-c["bound"], c["bound"], color=style[which], alpha=0.12, lw=0, zorder=0)
+        top.axhline(0.0, color="0.5", lw=0.5)
+        bot.axhline(0.0, color="0.5", lw=0.5)
+        top.set_title(ch, fontsize=8)
+        top.set_ylabel(f"residual [{u}]", fontsize=7)
+        top.set_xlabel("time in used segments [s]", fontsize=7)
+        bot.set_ylabel(f"autocovariance [{_unit_sq(d.units.get(ch))}]", fontsize=7)
+        bot.set_xlabel("lag [s] (mean not removed; band: white noise)", fontsize=7)
+        for ax in (top, bot):
+            ax.tick_params(labelsize=7)
+        top.legend(fontsize=6, loc="upper right")
+    fig.tight_layout()
+    figs.append((fig, "residual_acf.png"))
+    fig, axes = plt.subplots(2, C, figsize=(3.4 * C, 5.6), squeeze=False)
+    for j, ch in enumerate(d.channels):
+        u2 = _unit_sq(d.units.get(ch))
+        u = unit_text(d.units.get(ch))
+        top, bot = axes[0, j], axes[1, j]
+        for which, diag in (("before", getattr(result, "diagnostics_before", None)),
+                            ("after", getattr(result, "diagnostics_after", None))):
+            c = cur[ch][which]
+            lab = f"{which} RMSE {_fmt(c['rmse'], 3)} {u}".replace(" -", "")
+            top.plot(c["f"][1:], np.maximum(c["psd"][1:], 1e-300), style[which], lw=0.8, label=lab)
+            bot.plot(c["f"], np.maximum(c["cum"], 1e-300), style[which], lw=0.9,
+                     label=f"{which}: mean^2 {_fmt(c['mean'] ** 2, 2)}, total {_fmt(c['rmse'] ** 2, 3)}")
+            e = (diag or {}).get("channels", {}).get(ch, {}) if isinstance(diag, dict) else {}
+            if e.get("periodic") and e.get("dominant_frequency_hz"):
+                top.axvline(e["dominant_frequency_hz"], color=style[which], ls="--", lw=0.7)
+        top.set_yscale("log")
+        bot.set_yscale("log")
+        top.set_title(ch, fontsize=8)
+        top.set_ylabel(f"PSD [{u2}/Hz]", fontsize=7)
+        bot.set_ylabel(f"mean^2 + cumulative power [{u2}]", fontsize=7)
+        bot.set_xlabel("frequency [Hz]", fontsize=7)
+        for ax in (top, bot):
+            ax.tick_params(labelsize=7)
+        top.legend(fontsize=6)
+        bot.legend(fontsize=6, loc="lower right")
+    fig.tight_layout()
+    figs.append((fig, "residual_spectrum.png"))
+    return figs
+
+
 def plot_result(result: Any, out_dir: str | Path, max_points: int = 6000) -> list[str]:
-    """measured_vs_model.png, residual_acf.png, residual_spectrum.png in ``out_dir``; returns file names."""
+    """measured_vs_model.png, residual_acf.png, residual_spectrum.png in ``out_dir``; returns file names.
+
+    The residual figures show before and after on the same axes in the channel's units (not normalised per
+    curve), with the held-out RMSE in the legends: residual_acf.png the residuals over time and their
+    autocovariance about zero (a bias counts); residual_spectrum.png the PSD and mean^2 + cumulative power
+    (log y); the arrays come from :func:`_residual_curves`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -308,37 +556,23 @@ def plot_result(result: Any, out_dir: str | Path, max_points: int = 6000) -> lis
     fig, axes = plt.subplots(C, 1, figsize=(11, 2.2 * C), sharex=True, squeeze=False)
     for j, ch in enumerate(d.channels):
         ax = axes[j, 0]
+        u = unit_text(d.units.get(ch))
+        rm = {}
+        for which, pred in (("before", result.cv_pred_before), ("after", result.cv_pred_after)):
+            e = d.y_filtered[use, j] - pred[use, j]
+            rm[which] = f"RMSE {_fmt(float(np.sqrt(np.mean(e * e))) if e.size else None, 3)} {u}".replace(" -", "")
         ax.plot(x, d.y_filtered[idx, j], "k", lw=0.8, label="measured")
-        ax.plot(x, result.cv_pred_before[idx, j], "C3", lw=0.8, alpha=0.8, label="before (held-out)")
-        ax.plot(x, result.cv_pred_after[idx, j], "C0", lw=0.8, alpha=0.9, label="after (held-out)")
-        ax.set_ylabel(f"{ch}\n[{d.units.get(ch, '')}]", fontsize=8)
+        ax.plot(x, result.cv_pred_before[idx, j], "C3", lw=0.8, alpha=0.8, label=f"before (held-out), {rm['before']}")
+        ax.plot(x, result.cv_pred_after[idx, j], "C0", lw=0.8, alpha=0.9, label=f"after (held-out), {rm['after']}")
+        ax.set_ylabel(f"{ch}\n[{u}]", fontsize=8)
         ax.tick_params(labelsize=7)
-    axes[0, 0].legend(fontsize=7, loc="upper right", ncol=3)
+        ax.legend(fontsize=6, loc="upper right", ncol=3)
     axes[-1, 0].set_xlabel("time in used segments [s] (segments concatenated)")
     fig.tight_layout()
     fig.savefig(out / "measured_vs_model.png", dpi=90)
     plt.close(fig)
     names.append("measured_vs_model.png")
-    for kind, fname in (("_acf", "residual_acf.png"), ("_psd", "residual_spectrum.png")):
-        fig, axes = plt.subplots(1, C, figsize=(3.2 * C, 2.8), squeeze=False)
-        for j, ch in enumerate(d.channels):
-            ax = axes[0, j]
-            for diag, col, lab in ((result.diagnostics_before, "C3", "before"), (result.diagnostics_after, "C0", "after")):
-                e = diag["channels"][ch]
-                if kind == "_acf":
-                    lags, acf, bound = e["_acf"]
-                    ax.plot(lags, acf, col, lw=0.9, label=lab)
-                    ax.axhspan(-bound, bound, color="0.85", zorder=0)
-                else:
-                    f, P = e["_psd"]
-                    ax.semilogy(f[1:], np.maximum(P[1:], 1e-300), col, lw=0.8, label=lab)
-                    if e.get("periodic") and e.get("dominant_frequency_hz"):
-                        ax.axvline(e["dominant_frequency_hz"], color=col, ls="--", lw=0.7)
-            ax.set_title(ch, fontsize=8)
-            ax.set_xlabel("lag [s]" if kind == "_acf" else "frequency [Hz]", fontsize=7)
-            ax.tick_params(labelsize=7)
-        axes[0, 0].legend(fontsize=7)
-        fig.tight_layout()
+    for fig, fname in _residual_figures(result, max_points):
         fig.savefig(out / fname, dpi=90)
         plt.close(fig)
         names.append(fname)
@@ -415,6 +649,25 @@ def markdown(rep: dict[str, Any], figures: Sequence[str] = ()) -> str:
             ch = f", change from baseline {_fmt(p['change_from_baseline'])}" if "change_from_baseline" in p else ""
             L.append(f"   - {p['name']} = {_fmt(p['value'])} +- {_fmt(p['stderr'], 2)} {unit_text(p['unit'])} "
                      f"(nominal {_fmt(p['nominal'])}{ch})")
+        if e.get("confidence"):
+            c = e["confidence"]
+            L.append(f"   - flight-to-flight test of {c.get('param')}: shift {_fmt(c.get('shift'), 3)}, standard error "
+                     f"{_fmt(c.get('se'), 2)} (baseline std {_fmt(c.get('baseline_std'), 2)} over {c.get('n_baseline')} "
+                     f"flights, {c.get('n_flights')} flight(s) here, VIF {_fmt(c.get('vif'), 3)})"
+                     + _confidence_text(c))
+            pf = _per_flight_text(e)
+            if pf:
+                L.append(f"   - {pf}")
+    for q, rec in (rep.get("nuisance") or {}).items():
+        vals = ", ".join(_fmt(r["value"], 3) for r in rec.get("per_flight", []))
+        L.append(f"\nPer-flight nuisance {q} [{unit_text(rec.get('unit'))}] (fitted per file, not a candidate): {vals}"
+                 + (f"; mean shift from the baseline {_fmt(rec['mean_deviation'], 3)}" + _confidence_text(rec["vs_baseline"])
+                    + (" - a finding" if rec["vs_baseline"].get("finding") else " - below the acceptance")
+                    if rec.get("vs_baseline") else ""))
+    ss = rep.get("selection_search")
+    if ss:
+        L.append(f"\nSet search ({ss.get('n_sets')} sets of up to {ss.get('max_size')} of {', '.join(ss.get('pool', []))}): "
+                 + str(ss.get("statement", "")))
     br = rep.get("best_rejected_candidate")
     if br:
         L += ["", f"Best candidate not added: {br['key']} (held-out improvement {100 * br['improvement']:.1f} %; "

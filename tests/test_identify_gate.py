@@ -36,7 +36,7 @@ def logs():
 
 
 def _cli(monkeypatch, tmp_path, table, argv):
-    monkeypatch.setattr(cli, "_prepare", lambda vehicle, path, prog: (table[path], None))
+    monkeypatch.setattr(cli, "_prepare", lambda vehicle, path, prog, fit="simulation": (table[path], None))
     return cli.main(["--vehicle", "crazyflie", "--out", str(tmp_path / "out"), "--no-plots", "--quiet", *argv])
 
 

@@ -143,6 +143,36 @@ def test_spread_blocks_changes_within_normal_variability(quad):
     assert blocked.effect_keys == []
 
 
+def test_spread_test_is_a_student_t_test_of_the_shift_from_the_baseline_mean():
+    """z = |change - mean| / (std sqrt(1/n_files + 1/n_baseline)), two-sided Student-t with n_baseline - 1 dof."""
+    from scipy import stats
+
+    from sixdof.identify.loop import spread_test
+
+    entry = {"std": 0.01, "mean": 0.004, "n": 5}
+    st = spread_test(-0.026, entry, 3)
+    se = 0.01 * math.sqrt(1 / 3 + 1 / 5)
+    assert st["shift"] == pytest.approx(-0.03) and st["se"] == pytest.approx(se)
+    assert st["z"] == pytest.approx(0.03 / se)
+    assert st["p_value"] == pytest.approx(2 * stats.t.sf(0.03 / se, 4))
+    # what the baseline flights themselves show (their mean) is no shift at all
+    assert spread_test(0.004, entry, 1)["z"] == pytest.approx(0.0)
+    # one flight against the same spread: larger standard error, smaller z
+    assert spread_test(-0.026, entry, 1)["z"] < st["z"]
+    assert spread_test(0.1, None, 1) is None
+
+
+def test_set_search_agrees_with_greedy_on_a_clear_case(quad):
+    """One clear effect: the search over effect sets finds the same set as the greedy loop."""
+    md = _data({"thrust_factor_3": 0.85}, seed=12)
+    res = run_loop(quad, md, config=LoopConfig(search=True))
+    assert res.effect_keys[:1] == ["rotor_thrust_loss@3"]
+    s = res.search
+    assert s is not None and s["agree"] and not s["adopted"] and s["best"] == sorted(res.effect_keys)
+    assert "rotor_thrust_loss@3" in s["pool"] and s["n_sets"] >= len(s["pool"])
+    assert min(c["score"] for c in s["candidates"] if c["valid"]) == pytest.approx(s["best_score"])
+
+
 # ----------------------------------------------------------------------------------------------- marine
 @pytest.mark.parametrize("key", ["ocean_current", "thruster_loss@5"] + (
     ["buoyancy_offset", "added_mass_mismatch", "linear_damping_mismatch", "quadratic_damping_mismatch",

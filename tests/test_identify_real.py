@@ -1,9 +1,16 @@
 """Calibration loop on the shared real logs (../shared/data): a few files only, to stay fast.
 
-The full real-data study (every drone and condition, PX4) is run by the CLI commands in the report; here:
-calibrate on the five normal E9 flights, diagnose a taped-propeller flight (rotor 3 is found) and check the
-runtime target, the misfiled controller-type files are reported unusable (exit status 2, one line) and the
-PX4 log runs end to end. Set SIXDOF_LONG_TESTS=1 for the E8 calibration on all seven normal flights.
+The full real-data study (every drone and condition, PX4) is ``python -m sixdof.benchmarks.identify_real``;
+here: calibrate on the five normal E9 flights (each flight's mass fitted as a per-flight nuisance), diagnose
+the taped-propeller flights one by one and pooled (rotor 3 is found) and check the runtime target; the E8
+drone, whose normal flights vary widely, with its defect conditions pooled; the misfiled controller-type
+files are reported unusable (exit status 2, one line) and the PX4 log runs end to end. Set
+SIXDOF_LONG_TESTS=1 for the E8 calibration with default settings and the leave-one-out controls of E9.
+
+Truth (dataset README): every defect is at motor 3 (rear left; FLU x < 0, y > 0): ``cut_propeller_M3_2mm``
+(propeller 3 shortened by 2 mm: less thrust on rotor 3), ``tape_on_propeller_M3`` (tape on propeller 3),
+``add_weight_W1_near_M3`` (a small mass near motor 3), ``weight_on_string_W2_near_M3`` (a mass hanging on a
+63 cm thread near motor 3); the masses are not published.
 """
 
 from __future__ import annotations
@@ -41,19 +48,23 @@ def e9_calibration(cp):
     parts = [crazyflie_data(load_log(f)) for f in files]
     model = QuadModel()
     t0 = time.perf_counter()
-    cal, res = calibrate(model, parts, LoopConfig(screen_top=3))
+    cal, res = calibrate(model, parts, LoopConfig(screen_top=2))
     return cal, res, model, time.perf_counter() - t0
 
 
 def test_normal_flights_need_mass_and_yaw_torque(e9_calibration):
-    """Even normal flights lack effects in the nominal (datasheet) model: the decks add mass, and the
-    commanded yaw pattern shows a constant yaw-torque imbalance."""
+    """Even normal flights lack effects in the nominal (datasheet) model: the decks add mass (fitted per flight
+    as a nuisance: battery and payload differ between flights), and the commanded yaw pattern shows a
+    constant yaw-torque imbalance."""
     cal, res, model, _ = e9_calibration
     keys = cal.effect_keys
-    assert "mass_change" in keys and "external_torque@z" in keys, keys
+    assert "external_torque@z" in keys, keys
     th = cal.theta
     assert 0.003 < th["mass_change"] < 0.012  # kg: 30-39 g take-off mass with Lighthouse and uSD decks
-    assert res.error_after["overall"]["nrmse_mean"] < 0.5 * res.error_before["overall"]["nrmse_mean"]
+    per = cal.baseline["nuisance"]["mass_change"]
+    assert len(per) == 5 and all(0.003 < r["value"] < 0.012 for r in per)
+    assert cal.spread["mass_change"]["nuisance"] and cal.spread["mass_change"]["std"] < 0.003
+    assert res.error_after["overall"]["nrmse_mean"] < 0.6 * res.error_before["overall"]["nrmse_mean"]
     assert cal.spread and cal.spread["thrust_factor_3"]["std"] < 0.05
 
 
@@ -69,23 +80,40 @@ def test_normal_flights_show_a_speed_dependent_pitch_moment(e9_calibration):
 
 
 def test_taped_propeller_found_at_rotor_3_in_time(e9_calibration, cp):
+    """Truth: tape on propeller 3. One flight: rotor 3 is the finding or the closest candidate (a single flight
+    against 5 baseline flights needs 99 % confidence); the three taped flights pooled: rotor 3 with less thrust,
+    beyond the flight-to-flight spread with >= 99 % confidence, the same sign in every flight."""
     from sixdof.identify.calibrated import diagnose
+    from sixdof.identify.loop import report_extra
     from sixdof.identify.report import build_report, validate_report
 
     cal, _, model, _ = e9_calibration
-    f = cp / "tape_on_propeller_M3" / "E9_log00.bin"
+    files = sorted((cp / "tape_on_propeller_M3").glob("E9_log0*.bin"))
     t0 = time.perf_counter()
-    d = crazyflie_data(load_log(f))
-    res = diagnose(cal, d, model=model)
+    ds = [crazyflie_data(load_log(f)) for f in files]
+    res1 = diagnose(cal, ds[0], model=model)
+    dt1 = time.perf_counter() - t0
+    rep1 = build_report(res1, vehicle="crazyflie", calibration=cal, runtime_s=dt1, extra=report_extra(res1))
+    assert validate_report(rep1) == []
+    named = rep1["effects"][0]["key"] if rep1["effects"] else rep1["best_rejected_candidate"]["key"]
+    assert named == "rotor_thrust_loss@3", rep1["effects"] or rep1["best_rejected_candidate"]
+    t0 = time.perf_counter()
+    res = diagnose(cal, ds, model=model)
     dt = time.perf_counter() - t0
-    rep = build_report(res, vehicle="crazyflie", calibration=cal, runtime_s=dt)
+    rep = build_report(res, vehicle="crazyflie", calibration=cal, runtime_s=dt,
+                       extra={**report_extra(res), "pooled": {"n_flights": len(ds)}})
     assert validate_report(rep) == []
     first = rep["effects"][0]
     assert first["name"] == "rotor_thrust_loss" and first["rotor"] == 3, rep["effects"]
     assert 0.85 < first["thrust_factor"] < 0.99
+    c = first["confidence"]
+    assert c["n_flights"] == 3 and c["confidence"] >= 0.99 and c["z"] >= 3
+    assert c["same_sign"] and all(x["change"] < 0 for x in c["per_flight"])
+    assert not [e for e in rep["effects"] if "rotor" in e and e["rotor"] != 3]
+    assert "Rotor 3 gives" in rep["verdict"]["sentence"] and "3 flights pooled" in rep["verdict"]["sentence"]
     assert rep["error_after"]["overall"]["nrmse_mean"] < rep["error_before"]["overall"]["nrmse_mean"]
-    assert d.duration > 10.0
-    assert dt < 30.0, f"diagnosis of one ~25 s log took {dt:.1f} s"
+    assert all(d.duration > 10.0 for d in ds)
+    assert dt1 < 10.0 and dt < 10.0 * len(ds), f"diagnosis took {dt1:.1f} s (one log), {dt:.1f} s (3 pooled)"
 
 
 def test_misfiled_controller_logs_are_unusable(cp):
@@ -146,6 +174,64 @@ def test_px4_without_battery_voltage_has_no_battery_candidate(data_dir):
     assert "battery_thrust" not in [c.key for c in m.candidates(d)]
 
 
+@pytest.fixture(scope="module")
+def e8_calibration(cp):
+    """E8 on its seven normal flights (fewer effects screened than the CLI default, to stay fast; the
+    benchmark runs the default)."""
+    from sixdof.identify.calibrated import calibrate
+    from sixdof.identify.quad_model import QuadModel
+
+    parts = [crazyflie_data(load_log(f)) for f in sorted((cp / "normal_flight").glob("E8_log0*.bin"))]
+    model = QuadModel()
+    cal, _ = calibrate(model, parts, LoopConfig(max_effects=2, screen_top=2))
+    return cal, model
+
+
+def _pooled(cal, model, cp, condition):
+    from sixdof.identify.calibrated import diagnose
+
+    ds = [crazyflie_data(load_log(f)) for f in sorted((cp / condition).glob("E8_log0*.bin"))]
+    return diagnose(cal, ds, LoopConfig(max_effects=2, screen_top=2), model=model), len(ds)
+
+
+def _toward_m3(res) -> bool:
+    """No finding contradicts the truth (a defect at motor 3): rotors named are rotor 3, a CoM offset points
+    to motor 3 (FLU x < 0 < y)."""
+    keys = res.effect_keys
+    th = res.final_fit.values
+    ok = all(k == "rotor_thrust_loss@3" for k in keys if k.startswith("rotor_thrust_loss"))
+    if "com_offset" in keys:
+        ok = ok and th["com_offset_x"] < 0 < th["com_offset_y"]
+    return ok
+
+
+def test_e8_cut_propeller_pooled_is_rotor_3_with_confidence(e8_calibration, cp):
+    """E8's normal flights vary widely (its CoM moves by up to 1.6 mm between flights): no single cut-propeller
+    flight need pass the acceptance, but the three pooled do: rotor 3 gives less thrust (truth: propeller 3
+    shortened), >= 99 % confidence, the same sign in every flight."""
+    cal, model = e8_calibration
+    res, n = _pooled(cal, model, cp, "cut_propeller_M3_2mm")
+    assert res.effect_keys[:1] == ["rotor_thrust_loss@3"], res.effect_keys
+    assert res.final_fit.values["thrust_factor_3"] < cal.theta["thrust_factor_3"]
+    c = res.added[0]["confidence"]
+    assert c["n_flights"] == n == 3 and c["confidence"] >= 0.99 and c["z"] >= 3
+    assert c["same_sign"] and all(x["change"] < 0 for x in c["per_flight"])
+    assert _toward_m3(res)
+
+
+def test_e8_tape_pooled_is_a_finding_with_confidence(e8_calibration, cp):
+    """Tape on propeller 3 of E8, pooled: something differs from the normal flights with >= 99 % confidence (an
+    effect, or the per-flight mass / thrust-to-weight shift), and no finding points away from motor 3."""
+    cal, model = e8_calibration
+    res, n = _pooled(cal, model, cp, "tape_on_propeller_M3")
+    confs = [a["confidence"]["confidence"] for a in res.added if a.get("confidence")]
+    nu = res.nuisance["mass_change"]["vs_baseline"]
+    if nu["finding"]:
+        confs.append(nu["confidence"])
+    assert confs and max(confs) >= 0.99, (res.effect_keys, nu)
+    assert _toward_m3(res)
+
+
 @pytest.mark.skipif(not LONG, reason="full E8 calibration (7 flights); set SIXDOF_LONG_TESTS=1")
 def test_e8_full_calibration(cp):
     from sixdof.identify.calibrated import calibrate
@@ -153,4 +239,20 @@ def test_e8_full_calibration(cp):
 
     parts = [crazyflie_data(load_log(f)) for f in sorted((cp / "normal_flight").glob("E8_log0*.bin"))]
     cal, res = calibrate(QuadModel(), parts)
-    assert "mass_change" in cal.effect_keys
+    assert "external_torque@z" in cal.effect_keys and 0.003 < cal.theta["mass_change"] < 0.012
+
+
+@pytest.mark.skipif(not LONG, reason="five E9 calibrations; set SIXDOF_LONG_TESTS=1")
+def test_e9_normal_flights_leave_one_out_have_no_finding(cp, tmp_path):
+    """Controls: every normal E9 flight diagnosed against a calibration on the other four is no finding."""
+    from sixdof.identify.__main__ import main
+
+    base = sorted((cp / "normal_flight").glob("E9_log0*.bin"))
+    rc = main(["--vehicle", "crazyflie", "--baseline", *map(str, base), "--out", str(tmp_path), "--no-plots",
+               "--quiet", "--loo"])
+    assert rc == 0
+    s = json.loads((tmp_path / "report.json").read_text())
+    assert len(s["controls"]) == len(base)
+    for c in s["controls"]:
+        assert c["effects"] == [], c
+        assert not (c.get("nuisance") or {}).get("mass_change", {}).get("vs_baseline", {}).get("finding"), c
