@@ -82,11 +82,10 @@ class GreyBoxModel:
     def predict_filtered(self, theta: np.ndarray, data: ModelData) -> np.ndarray:
         return data.filt(self.predict(theta, data))
 
-    def jacobian(self, theta: np.ndarray, data: ModelData, names: Sequence[str]) -> np.ndarray:
-        """d(filtered prediction)/d(theta[names]) (N, C, p) by forward differences of ``predict``."""
-        idx = self.index(names)
-        base = self.predict(theta, data)
-        cols = []
+    def difference_steps(self, theta: np.ndarray, idx: Any) -> list[tuple[np.ndarray, float]]:
+        """(perturbed theta, step h) per parameter index for forward differences: h = 1e-6 x max(|theta_i|,
+        typical scale), negative when a positive step would leave the upper bound."""
+        out = []
         for i in idx:
             s = self.specs[i]
             h = 1e-6 * max(abs(theta[i]), s.scale) if s.scale > 0 else 1e-7
@@ -94,7 +93,14 @@ class GreyBoxModel:
                 h = -h
             th = np.array(theta, dtype=float)
             th[i] += h
-            cols.append((self.predict(th, data) - base) / h)
+            out.append((th, h))
+        return out
+
+    def jacobian(self, theta: np.ndarray, data: ModelData, names: Sequence[str]) -> np.ndarray:
+        """d(filtered prediction)/d(theta[names]) (N, C, p) by forward differences of ``predict``."""
+        idx = self.index(names)
+        base = self.predict(theta, data)
+        cols = [(self.predict(th, data) - base) / h for th, h in self.difference_steps(theta, idx)]
         if not cols:
             return np.zeros(base.shape + (0,))
         J = np.stack(cols, axis=-1)  # (N, C, p)

@@ -19,7 +19,7 @@ import numpy as np
 from sixdof.identify.greybox import GreyBoxModel
 from sixdof.identify.model_data import Effect, ModelData, ParamSpec
 
-__all__ = ["MarineModel", "marine_registry"]
+__all__ = ["MarineModel", "marine_registry", "delayed_rows"]
 
 _XYZ = "xyz"
 
@@ -31,6 +31,19 @@ def marine_registry(vehicle: str) -> Any:
     if vehicle not in ("auv", "rov"):
         raise ValueError(f"vehicle must be 'auv' or 'rov', got {vehicle!r}")
     return AUV_EFFECTS if vehicle == "auv" else ROV_EFFECTS
+
+
+def delayed_rows(U: Any, s: Any) -> Any:
+    """Rows of ``U`` (N, m; JAX) delayed by ``s`` samples (traced, >= 0), linearly interpolated; before the
+    first row its value is held."""
+    import jax.numpy as jnp
+
+    i = jnp.floor(s)
+    f = s - i
+    idx = jnp.arange(U.shape[0]) - i.astype(jnp.int32)
+    i0 = jnp.clip(idx, 0, U.shape[0] - 1)
+    i1 = jnp.clip(idx - 1, 0, U.shape[0] - 1)
+    return (1.0 - f) * U[i0] + f * U[i1]
 
 
 class MarineModel(GreyBoxModel):
@@ -199,13 +212,7 @@ class MarineModel(GreyBoxModel):
             dt = t_rel[1] - t_rel[0]
             # + half a sample: controls are held over [t_k, t_k+1) while the measured nu_dot at t_k is a
             # central difference over [t_k-1, t_k+1], i.e. it sees the mean of u_k-1 and u_k
-            s = d / dt + 0.5
-            i = jnp.floor(s)
-            f = s - i
-            idx = jnp.arange(U.shape[0]) - i.astype(jnp.int32)
-            i0 = jnp.clip(idx, 0, U.shape[0] - 1)
-            i1 = jnp.clip(idx - 1, 0, U.shape[0] - 1)
-            return (1.0 - f) * U[i0] + f * U[i1]
+            return delayed_rows(U, d / dt + 0.5)
 
         f = jax.jit(pred)
         jac = jax.jit(jax.jacfwd(pred))

@@ -23,7 +23,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from sixdof.identify.marine_model import MarineModel
+from sixdof.identify.marine_model import MarineModel, delayed_rows
 from sixdof.identify.model_data import ModelData, lowpass
 
 __all__ = ["MarineSimModel", "marine_sim_data", "sim_data_from", "SIM_CHANNELS", "SIM_UNITS"]
@@ -200,13 +200,7 @@ class MarineSimModel(MarineModel):
 
         def shift(Uf, d):
             # controls delayed by d [s] on the flat sim grid (linear interpolation; the first value held)
-            s = d / h
-            i = jnp.floor(s)
-            f = s - i
-            idx = jnp.arange(Uf.shape[0]) - i.astype(jnp.int32)
-            i0 = jnp.clip(idx, 0, Uf.shape[0] - 1)
-            i1 = jnp.clip(idx - 1, 0, Uf.shape[0] - 1)
-            return (1.0 - f) * Uf[i0] + f * Uf[i1]
+            return delayed_rows(Uf, d / h)
 
         def outputs(x, bias):
             w, qx, qy, qz = x[3], x[4], x[5], x[6]
@@ -322,16 +316,8 @@ class MarineSimModel(MarineModel):
         base = self.predict(theta, data)
         if len(idx) == 0:
             return np.zeros(base.shape + (0,))
-        ths, hs = [], []
-        for i in idx:
-            sp = self.specs[i]
-            h = 1e-6 * max(abs(theta[i]), sp.scale) if sp.scale > 0 else 1e-7
-            if theta[i] + h > sp.upper:
-                h = -h
-            th = np.array(theta, dtype=float)
-            th[i] += h
-            ths.append(th)
-            hs.append(h)
+        steps = self.difference_steps(theta, idx)
+        ths, hs = [th for th, _ in steps], [h for _, h in steps]
         ys = self._simulate(ths, data)
         J = np.stack([(y - base) / h for y, h in zip(ys, hs)], axis=-1)
         self._last_jac[data] = (key, J)
