@@ -15,7 +15,7 @@ import pytest
 
 from sixdof.benchmarks.identify_marine import CASES, run, table
 
-DURATION = 300.0  # s per log at 50 Hz, the figures
+DURATION = 180.0  # s per log at 50 Hz (the benchmark runs the 300 s logs; the same four cases pass there)
 
 
 @pytest.fixture(scope="module")
