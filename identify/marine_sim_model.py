@@ -35,10 +35,10 @@ SIM_UNITS = {"u": "m/s", "v": "m/s", "w": "m/s", "p": "rad/s", "q": "rad/s", "r"
 
 def _outputs(X: np.ndarray) -> np.ndarray:
     """The measured channels (N, 9) of 13-states X (N, 13): nu (6), roll, pitch (zyx Euler), depth z."""
-    w, x, y, z = X[:, 3], X[:, 4], X[:, 5], X[:, 6]
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - x * z), -1.0, 1.0))
-    return np.column_stack([X[:, 7:13], roll, pitch, X[:, 2]])
+    from sixdof.dynamics.rotations import quat_to_euler
+
+    eul = np.asarray(quat_to_euler(X[:, 3:7].T))  # (3, N)
+    return np.column_stack([X[:, 7:13], eul[0], eul[1], X[:, 2]])
 
 
 def _window_mean_controls(U: np.ndarray, dt: float, t0: np.ndarray, h: float, S: int) -> np.ndarray:
@@ -192,6 +192,7 @@ class MarineSimModel(MarineModel):
 
         jax = enable_x64()
         from sixdof.dynamics.marine_effects import measured_velocity, sensor_delay
+        from sixdof.dynamics.rotations import quat_to_euler
 
         auv = self.vehicle == "auv"
         step_fn = self._mod.auv_step if auv else self._mod.rov_step
@@ -203,10 +204,8 @@ class MarineSimModel(MarineModel):
             return delayed_rows(Uf, d / h)
 
         def outputs(x, bias):
-            w, qx, qy, qz = x[3], x[4], x[5], x[6]
-            roll = jnp.arctan2(2 * (w * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
-            pitch = jnp.arcsin(jnp.clip(2 * (w * qy - qx * qz), -1.0, 1.0))
-            return jnp.concatenate([x[7:13] + bias, jnp.stack([roll, pitch, x[2]])])
+            eul = quat_to_euler(x[3:7])  # roll, pitch, yaw [rad]
+            return jnp.concatenate([x[7:13] + bias, eul[:2], x[2:3]])
 
         def pred(theta, X0, Uw, Uprev):
             # X0 (J, 13) window starts as measured; Uw (J, L, S, m) sim-step controls; Uprev (D, m) the controls
