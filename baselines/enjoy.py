@@ -53,7 +53,10 @@ def enjoy(env_id: str, policy: Any, out: str | Path, seed: int = 0, steps: int |
 
     import sixdof  # noqa: F401  (registers the ids)
 
-    env = gym.make(env_id, render_mode="rgb_array", **dict(env_kwargs or {}))
+    from sixdof.baselines.evaluate import OBSERVATION_KWARGS
+
+    obs_kw = {k: v for k, v in (getattr(policy, "meta", {}).get("env_kwargs") or {}).items() if k in OBSERVATION_KWARGS}
+    env = gym.make(env_id, render_mode="rgb_array", **{**obs_kw, **dict(env_kwargs or {})})
     try:
         if isinstance(policy, str) and policy.lower() == "pid":
             from sixdof.baselines.agent import make_pid

@@ -59,6 +59,9 @@ __all__ = ["METRICS", "POLICIES_DIR", "EpisodeData", "run_episodes", "episode_me
            "default_policies", "write_tables", "plot_curves", "check_policy", "main"]
 
 POLICIES_DIR = Path(__file__).resolve().parent / "policies"
+#: env kwargs that change only what the policy observes (not the dynamics or any random draw): a policy trained
+#: with them is evaluated on an env made with them, on the same seeded episodes as the other agents
+OBSERVATION_KWARGS = ("observe_rotors",)
 #: (column, header, unit) of the summary tables, in order
 METRICS: tuple[tuple[str, str, str], ...] = (
     ("success", "success", ""),
@@ -307,29 +310,41 @@ def evaluate(
             pol = _load_learned(p)
             if pol.env_id not in (None, env_id):
                 warnings.warn(f"{p} was trained on {pol.env_id}, evaluated on {env_id}", stacklevel=2)
-            want = nominal_env.observation_space.shape
-            have = pol.model.observation_space.shape
+            obs_kw = {k: v for k, v in (pol.meta.get("env_kwargs") or {}).items() if k in OBSERVATION_KWARGS}
+            obs_env = gym.make(env_id, **{**dict(env_kwargs or {}), **obs_kw}) if obs_kw else nominal_env
+            want = obs_env.observation_space.shape
+            if obs_env is not nominal_env:
+                obs_env.close()
+            have = tuple(pol.observation_shape)
             if tuple(want) != tuple(have):
                 raise ValueError(f"{p}: policy observation shape {have} != {env_id}'s {want}")
             agents.append(pol)
         nominal_env.close()
+        for a in agents:  # observation-only env kwargs a policy was trained with (the dynamics stay the same)
+            a.obs_kwargs = {k: v for k, v in (getattr(a, "meta", {}).get("env_kwargs") or {}).items()
+                            if k in OBSERVATION_KWARGS}
         names = [getattr(a, "name", type(a).__name__) for a in agents]
-        if len(set(names)) != len(names):  # make the names unique
+        if len(set(names)) != len(names):  # make the names unique: "<algo> s<training seed>", else "#k"
             for k, a in enumerate(agents):
-                a.name = f"{names[k]}#{k}"
+                seed_k = getattr(a, "meta", {}).get("seed") if names.count(names[k]) > 1 else None
+                a.name = f"{names[k]} s{seed_k}" if seed_k is not None else f"{names[k]}#{k}"
+            named = [a.name for a in agents]
+            if len(set(named)) != len(named):
+                for k, a in enumerate(agents):
+                    a.name = f"{names[k]}#{k}"
         venvs: dict[str, Any] = {}
         curves[env_id] = []
         for sc in suite:
-            kw = {**dict(env_kwargs or {}), **dict(sc.env_kwargs)}
-            key = json.dumps(kw, sort_keys=True, default=repr)
-            if key not in venvs:
-                venv = gym.make_vec(env_id, num_envs=int(episodes), max_episode_steps=n_steps, **kw)
-                venvs[key] = (venv, _render_fn(venv), venv.unwrapped.params)
-            venv, render_fn, nominal = venvs[key]
-            params = sc.params(nominal)
-            params = nominal if params is None else params
             sc_curves = {}
             for agent in agents:
+                kw = {**dict(env_kwargs or {}), **dict(sc.env_kwargs), **getattr(agent, "obs_kwargs", {})}
+                key = json.dumps(kw, sort_keys=True, default=repr)
+                if key not in venvs:
+                    venv = gym.make_vec(env_id, num_envs=int(episodes), max_episode_steps=n_steps, **kw)
+                    venvs[key] = (venv, _render_fn(venv), venv.unwrapped.params)
+                venv, render_fn, nominal = venvs[key]
+                params = sc.params(nominal)
+                params = nominal if params is None else params
                 t0 = time.perf_counter()
                 data = run_episodes(venv, agent, env_id, seed, n_steps, params=params, render_fn=render_fn)
                 rows = []
@@ -423,10 +438,49 @@ def write_tables(summary: Sequence[Mapping[str, Any]], episodes: Sequence[Mappin
                                  f"{wins}/{len(pairs)} episodes (success {100 * r['success']:.0f} % vs "
                                  f"{100 * p['success']:.0f} %)")
             lines.append("")
+    lines += seed_table(summary)
     path = out / "results.md"
     path.write_text("\n".join(lines))
     files.append(path)
     return files
+
+
+def agent_group(name: str) -> str:
+    """The policy family of an agent name: "PPO-JAX s2" and "PPO-JAX#3" -> "PPO-JAX" (training seeds pooled)."""
+    import re
+
+    return re.sub(r"( s\d+|#\d+)$", "", name)
+
+
+def seed_table(summary: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Markdown lines: per env and scenario, the PID and each policy family over its training seeds (mean ± std
+    of the per-policy mean RMSE, success and effort), with the RMSE ratio to the PID. Families with one policy
+    are listed too (std n/a)."""
+    lines: list[str] = []
+    for env_id in dict.fromkeys(r["env"] for r in summary):
+        rows = [r for r in summary if r["env"] == env_id]
+        groups = list(dict.fromkeys(agent_group(r["agent"]) for r in rows if r["agent"] != "PID"))
+        if not groups:
+            continue
+        unit = _env_metrics(env_id)["unit"]
+        lines += [f"### {env_id}: PID vs learned over training seeds", "",
+                  "| scenario | PID RMSE [" + unit + "] | " + " | ".join(
+                      f"{g} RMSE (n seeds) | {g} / PID | {g} success | {g} effort" for g in groups) + " |",
+                  "|" + "---|" * (2 + 4 * len(groups))]
+        for scen in dict.fromkeys(r["scenario"] for r in rows):
+            pid = [r for r in rows if r["scenario"] == scen and r["agent"] == "PID"]
+            p = pid[0]["rmse"] if pid else math.nan
+            cells = [scen, f"{p:.3f}" if np.isfinite(p) else "n/a"]
+            for g in groups:
+                mem = [r for r in rows if r["scenario"] == scen and r["agent"] != "PID" and agent_group(r["agent"]) == g]
+                v = np.asarray([r["rmse"] for r in mem], dtype=np.float64)
+                sd = f"{np.std(v):.3f}" if len(v) > 1 else "n/a"
+                cells += [f"{np.mean(v):.3f} ± {sd} ({len(v)})", f"{np.mean(v) / p:.2f}" if p > 0 else "n/a",
+                          f"{100 * np.mean([r['success'] for r in mem]):.0f} %",
+                          f"{np.mean([r['effort'] for r in mem]):.3f}"]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
 
 
 def plot_curves(env_id: str, items: Sequence[tuple[Scenario, Mapping[str, EpisodeData]]], path: str | Path,
@@ -522,10 +576,11 @@ def check_policy(path: str | Path, env_id: str | None = None) -> Any:
     except (zipfile.BadZipFile, KeyError, ValueError, OSError, json.JSONDecodeError) as exc:
         raise CLIError(f"--policy {path}: not a policy zip written by sixdof.baselines.train ({exc})") from None
     if env_id is not None:
-        env = gym.make(env_id, backend="numpy")
+        obs_kw = {k: v for k, v in (pol.meta.get("env_kwargs") or {}).items() if k in OBSERVATION_KWARGS}
+        env = gym.make(env_id, backend="numpy", **obs_kw)
         want = tuple(env.observation_space.shape)
         env.close()
-        have = tuple(pol.model.observation_space.shape)
+        have = tuple(pol.observation_shape)
         if want != have:
             trained = f" (trained on {pol.env_id})" if pol.env_id else ""
             raise CLIError(f"--policy {path}: observation shape {have}{trained} does not fit {env_id}'s {want}")

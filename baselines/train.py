@@ -81,7 +81,7 @@ __all__ = [
 ]
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
-ALGOS = ("ppo", "sac", "td3")
+ALGOS = ("ppo", "sac", "td3", "ppo-jax")  # ppo-jax: sixdof.baselines.ppo_jax (JAX-native, no SB3)
 VEC_ENVS = ("native", "dummy", "subproc")
 # keys of the YAML that are not SB3 constructor arguments
 _SPECIAL = ("n_timesteps", "n_envs", "policy", "normalize", "env_kwargs", "vec_env", "noise_type", "noise_std",
@@ -131,7 +131,8 @@ def parse_overrides(items: Sequence[str] | None) -> dict[str, Any]:
 def load_hyperparams(algo: str, env_id: str, overrides: Mapping[str, Any] | None = None,
                      path: str | Path | None = None) -> dict[str, Any]:
     """The hyperparameters of ``algo`` for ``env_id`` (its YAML entry, else ``default``), then ``overrides``."""
-    _algo_class(algo)
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {list(ALGOS)}, got {algo!r}")
     path = Path(path) if path is not None else HYPERPARAMS_DIR / f"{algo}.yaml"
     with open(path) as f:
         table = yaml.safe_load(f) or {}
@@ -512,6 +513,10 @@ class LearnedPolicy:
     def env_id(self) -> str | None:
         return self.meta.get("env_id")
 
+    @property
+    def observation_shape(self) -> tuple[int, ...]:
+        return tuple(self.model.observation_space.shape)
+
     def reset(self) -> None:
         """Resets the base PID of a residual policy (the MLP itself has no state)."""
         if self._pid is not None:
@@ -538,6 +543,10 @@ def load_policy(path: str | Path, device: str = "cpu") -> LearnedPolicy:
         meta = json.loads(archive.read(META_NAME)) if META_NAME in archive.namelist() else {}
         data = json.loads(archive.read("data")) if "data" in archive.namelist() else {}
     algo = meta.get("algo")
+    if algo == "ppo-jax":
+        from sixdof.baselines.ppo_jax import load_mlp_policy
+
+        return load_mlp_policy(path)  # type: ignore[return-value]  # same agent interface (reset, act, meta)
     if algo is None:  # guess from the policy class stored by SB3
         text = json.dumps(data.get("policy_class", {}))
         algo = "sac" if "sac" in text.lower() else "td3" if "td3" in text.lower() else "ppo"
@@ -630,6 +639,9 @@ def train(
     and ``README.txt`` naming the policy to load and the evaluate / enjoy commands for it (``env_kwargs_cli``:
     the command-line spelling of ``env_kwargs`` for those commands).
     """
+    if algo == "ppo-jax":
+        return _train_ppo_jax(env_id, timesteps, seed, hyperparams, env_kwargs, log_dir, run_dir, resume, verbose,
+                              command, max_wall_time, env_kwargs_cli)
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
     from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.utils import set_random_seed
@@ -778,6 +790,38 @@ def train(
     return TrainResult(run, model_path, policy_path, best_path, steps, wall, total, load_path, eval_cmd)
 
 
+def _train_ppo_jax(env_id: str, timesteps: int | None, seed: int, hyperparams: Mapping[str, Any] | None,
+                   env_kwargs: Mapping[str, Any] | None, log_dir: str | Path, run_dir: str | Path | None,
+                   resume: str | Path | None, verbose: int, command: str | None, max_wall_time: float | None,
+                   env_kwargs_cli: Sequence[str] | None) -> TrainResult:
+    """:func:`train` for ``algo="ppo-jax"`` (:func:`sixdof.baselines.ppo_jax.train_ppo_jax`)."""
+    from sixdof.baselines.ppo_jax import train_ppo_jax
+
+    if resume is not None:
+        raise CLIError("--resume is not supported for ppo-jax (a run is minutes long; start a new one)")
+    overrides = dict(hyperparams or {})
+    if env_kwargs:
+        overrides["env_kwargs"] = {**(overrides.get("env_kwargs") or {}), **dict(env_kwargs)}
+    hp = load_hyperparams("ppo-jax", env_id, overrides)
+    run = Path(run_dir) if run_dir is not None else _new_run_dir(Path(log_dir), "ppo-jax", env_id, seed)
+    config = {"algo": "ppo-jax", "env_id": env_id, "seed": seed, "timesteps": timesteps, "hyperparams": hp,
+              "command": command}
+    run.mkdir(parents=True, exist_ok=True)
+    with open(run / "config.yaml", "w") as f:
+        yaml.safe_dump(json.loads(json.dumps(config, default=str)), f)
+    try:
+        summary = train_ppo_jax(env_id, hp, run, seed=seed, timesteps=timesteps, max_wall_time=max_wall_time,
+                                verbose=verbose, command=command)
+    except ValueError as exc:
+        raise CLIError(f"--hyperparams: {exc}") from None
+    policy, best = Path(summary["policy"]), Path(summary["best_policy"])
+    best_path = best if best.exists() else None
+    load_path, eval_cmd = write_run_readme(run, env_id, "ppo-jax", seed, summary["timesteps"], policy, best_path,
+                                           command, env_kwargs_cli if env_kwargs_cli is not None else _kwargs_cli(env_kwargs))
+    return TrainResult(run, policy, policy, best_path, summary["timesteps"], summary["wall_time_s"],
+                       int(float(hp.get("n_timesteps", 0) if timesteps is None else timesteps)), load_path, eval_cmd)
+
+
 def _kwargs_cli(env_kwargs: Mapping[str, Any] | None) -> list[str]:
     """``{"vehicle": "iris"}`` -> ``["vehicle=iris"]`` (JSON values; plain strings bare)."""
     out = []
@@ -809,10 +853,13 @@ def write_run_readme(run: Path, env_id: str, algo: str, seed: int, timesteps: in
         f"{algo.upper()} on {env_id}, seed {seed}, {timesteps} timesteps.",
         "",
         f"Load: {which}.",
-        "Both are self-contained SB3 zips with the observation normalisation embedded:",
+        ("Both are self-contained zips (sixdof_meta.json + actor.npz, numpy inference) with the observation "
+         "normalisation embedded:" if algo == "ppo-jax" else
+         "Both are self-contained SB3 zips with the observation normalisation embedded:"),
         "    from sixdof.baselines.train import load_policy",
         f"    policy = load_policy({str(load)!r}); action = policy.act(obs)",
-        "(model.zip is the bare SB3 model; it needs vecnormalize.pkl and is for --resume.)",
+        ("(curve.csv / curve.png: the learning curve against the PID.)" if algo == "ppo-jax" else
+         "(model.zip is the bare SB3 model; it needs vecnormalize.pkl and is for --resume.)"),
         "",
         "Benchmark it against the PID:",
         f"    {evaluate_cmd}",
@@ -870,9 +917,14 @@ def _check_hyperparams(algo: str, overrides: Mapping[str, Any]) -> None:
     import difflib
     import inspect
 
-    sig = inspect.signature(_algo_class(algo).__init__).parameters
-    set_by_train = ("self", "env", "kwargs", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
-    accepted = sorted(set(_SPECIAL) | {k for k in sig if k not in set_by_train})
+    if algo == "ppo-jax":
+        from sixdof.baselines.ppo_jax import config_keys
+
+        accepted = sorted(config_keys())
+    else:
+        sig = inspect.signature(_algo_class(algo).__init__).parameters
+        set_by_train = ("self", "env", "kwargs", "seed", "verbose", "device", "tensorboard_log", "_init_setup_model")
+        accepted = sorted(set(_SPECIAL) | {k for k in sig if k not in set_by_train})
     for k in overrides:
         if k not in accepted:
             close = difflib.get_close_matches(k, accepted, n=1)

@@ -160,7 +160,7 @@ class QuadTask:
                  dt: float = 0.01, substeps: int = 2, sensor_noise: bool = True, motor_lag: bool = True,
                  wind: bool = True, wind_speed: float = 0.5, turbulence_sigma: float | None = None,
                  gust_amplitude: float = 0.0, gust_start: float = 2.0, gust_duration: float = 1.0,
-                 sensor_latency_steps: int = 0, **overrides: Any):
+                 sensor_latency_steps: int = 0, observe_rotors: bool = False, **overrides: Any):
         if not isinstance(vehicle, str):
             raise ValueError(f"vehicle must be a vehicle name ('crazyflie' or 'iris'), got a {type(vehicle).__name__}; "
                              "pass vehicle parameters (a QuadParams, with or without effects) as params= instead")
@@ -168,7 +168,10 @@ class QuadTask:
                            dt=dt, substeps=substeps, sensor_noise=sensor_noise, motor_lag=motor_lag, wind=wind,
                            wind_speed=wind_speed, turbulence_sigma=turbulence_sigma, gust_amplitude=gust_amplitude,
                            gust_start=gust_start, gust_duration=gust_duration,
-                           sensor_latency_steps=sensor_latency_steps, **{k: repr(v) for k, v in overrides.items()})
+                           sensor_latency_steps=sensor_latency_steps, observe_rotors=bool(observe_rotors),
+                           **{k: repr(v) for k, v in overrides.items()})
+        self.observe_rotors = bool(observe_rotors)
+        self.obs_size = OBS_SIZE + (4 if self.observe_rotors else 0)
         makers = {"crazyflie": qd.crazyflie, "iris": qd.iris}
         if vehicle not in makers:
             raise ValueError(f"vehicle must be one of {sorted(makers)} (vehicle parameters go to params=), got {vehicle!r}")
@@ -196,7 +199,8 @@ class QuadTask:
                             "title": f"Quad{mode.capitalize()} ({veh.name})", "length": 4 * float(veh.arm_length)}
         # finite bounds (observations are clipped to them): position error, velocity, R, gyro range, action
         self.obs_high = np.concatenate([np.full(3, 2.0 * float(self._params.bound)), np.full(3, 60.0), np.ones(9),
-                                        np.full(3, 40.0), np.ones(4), np.full(3, 10.0)]).astype(np.float32)
+                                        np.full(3, 40.0), np.ones(4), np.full(3, 10.0),
+                                        np.ones(4 if self.observe_rotors else 0)]).astype(np.float32)
         self.obs_low = -self.obs_high
 
     def default_params(self) -> QuadTaskParams:
@@ -239,7 +243,10 @@ class QuadTask:
         else:
             p, v, q, gyro = s.x[0:3], s.x[3:6], s.x[6:10], s.x[10:13]
         R = quat_to_rotmat(q)
-        return xp.concatenate([p - target, v - target_vel, xp.reshape(R, (9,)), gyro, s.prev_action, target_vel])
+        parts = [p - target, v - target_vel, xp.reshape(R, (9,)), gyro, s.prev_action, target_vel]
+        if self.observe_rotors:  # rotor speeds (motor state, the lagged actuator) in action units 2 (w/w_max)^2 - 1
+            parts.append(2.0 * (s.motor.output / params.vehicle.w_max) ** 2 - 1.0)
+        return xp.concatenate(parts)
 
     def _rotor_command(self, a: Array, s: QuadState, params: QuadTaskParams) -> Array:
         """Normalised action -> commanded rotor speeds [rad/s]."""
@@ -391,6 +398,8 @@ _COMMON_ARGS = """
         wind_speed (0.5 m/s): maximum mean wind speed; turbulence_sigma (None: 0.15/0.15/0.08 m/s Dryden);
         gust_amplitude (0 m/s), gust_start (2 s), gust_duration (1 s): a 1-cosine gust along x.
         sensor_latency_steps (0): position-sensor latency in control steps.
+        observe_rotors (False): append the 4 rotor speeds (the motor-lag state, tachometer-like) to the
+            observation, in the action's units; the physics and every random draw stay the same.
         params: a full :class:`QuadTaskParams`, or vehicle parameters alone: a
             :class:`~sixdof.dynamics.quadcopter.QuadParams` (e.g. ``sixdof.identify.load("calibrated.json")``),
             which replaces the default vehicle (its motor model and battery are rebuilt from it). Its
@@ -425,6 +434,8 @@ _COMMON_SPACES = """
         | 15-17 | gyro measurement (FLU), with bias and noise         | rad/s  |
         | 18-21 | previous action                                     | -      |
         | 22-24 | target velocity (ENU; zero except QuadTrack)        | m/s    |
+        | 25-28 | rotor speeds as 2 (w_i / w_max)^2 - 1, only with    | -      |
+        |       | ``observe_rotors=True`` (obs shape (29,))           |        |
 
         Position: motion capture (0.5 mm, 100 Hz); gyro: BMI088 (noise density, bias random walk, turn-on
         bias); velocity/attitude: estimator errors of 0.02 m/s and 0.01 rad. ``info["state"]`` holds the

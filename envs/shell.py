@@ -564,6 +564,7 @@ class Rollout(NamedTuple):
     info: Any  # dict of (K, N) arrays: the task's info keys (flags as bool), "diverged", "state" (K, N, truth);
     #            SAME_STEP autoreset adds "final_obs" (K, N, obs_size)
     next_obs: Any  # (N, obs_size) float32: the observation after the last step (obs[0] of the next rollout)
+    aux: Any = None  # (K, N, ...) pytree: what the policy returned besides the actions (see make_rollout)
 
 
 def make_rollout(venv: "SixDofVectorEnv", policy_apply: Callable[[Any, Any, Any], Any], num_steps: int) -> Callable:
@@ -572,7 +573,9 @@ def make_rollout(venv: "SixDofVectorEnv", policy_apply: Callable[[Any, Any, Any]
     ``policy_apply(policy_params, obs, key) -> actions`` must be a pure JAX function of the (N, obs_size)
     float32 observations (exactly what :meth:`SixDofVectorEnv.step` returns) giving (N, action_size)
     normalised actions (clipped to [-1, 1]; a non-finite action makes that sub-env diverge, it never raises
-    on the device). Returns ``fn(carry, policy_params, key) -> (carry, Rollout)`` with ``carry`` a
+    on the device). It may instead return ``(actions, aux)``: ``aux`` (any pytree of (N, ...) arrays, e.g. the
+    unclipped sample, its log-probability and a value estimate) is stacked into ``Rollout.aux``.
+    Returns ``fn(carry, policy_params, key) -> (carry, Rollout)`` with ``carry`` a
     :class:`VectorCarry` (``venv.carry`` after a reset) and ``key`` a JAX key split into one key per step.
     The result equals ``num_steps`` calls of ``venv.step`` with the same actions.
     """
@@ -592,11 +595,13 @@ def make_rollout(venv: "SixDofVectorEnv", policy_apply: Callable[[Any, Any, Any]
         def body(c, k):
             keys, state, needs, params = c
             obs = to_obs(state.obs)
-            actions = jnp.clip(jnp.asarray(policy_apply(policy_params, obs, k), act_dtype), -1.0, 1.0)
+            out = policy_apply(policy_params, obs, k)
+            out, aux = out if isinstance(out, tuple) else (out, None)
+            actions = jnp.clip(jnp.asarray(out, act_dtype), -1.0, 1.0)
             keys, state, needs, packed = venv._batched_step(keys, state, needs, actions, params)
-            return VectorCarry(keys, state, needs, params), (obs, actions, packed)
+            return VectorCarry(keys, state, needs, params), (obs, actions, packed, aux)
 
-        carry, (obs, actions, packed) = jax.lax.scan(body, VectorCarry(*carry), jax.random.split(key, num_steps))
+        carry, (obs, actions, packed, aux) = jax.lax.scan(body, VectorCarry(*carry), jax.random.split(key, num_steps))
         cols, i = {}, 0
         for name, width in layout:
             cols[name] = packed[..., i : i + width]
@@ -610,7 +615,7 @@ def make_rollout(venv: "SixDofVectorEnv", policy_apply: Callable[[Any, Any, Any]
         if "final_obs" in cols:
             info["final_obs"] = to_obs(cols["final_obs"])
         batch = Rollout(obs, actions, cols["reward"][..., 0], cols["terminated"][..., 0] > 0.5,
-                        cols["truncated"][..., 0] > 0.5, info, to_obs(carry.state.obs))
+                        cols["truncated"][..., 0] > 0.5, info, to_obs(carry.state.obs), aux)
         return carry, batch
 
     return jax.jit(run)

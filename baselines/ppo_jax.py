@@ -1,0 +1,491 @@
+"""JAX-native PPO (``--algo ppo-jax``): rollouts, advantages and updates in one jitted call per iteration.
+
+Usage::
+
+    python -m sixdof.baselines.train --algo ppo-jax --env QuadHover-v0 --seed 0 [--timesteps 20000000]
+        [--hyperparams num_envs:1024 learning_rate:3e-4] [--max-wall-time 300]
+
+The trainer runs on the native JAX vector env (:class:`~sixdof.envs.shell.SixDofVectorEnv`, ``SAME_STEP``
+autoreset) through :func:`~sixdof.envs.shell.make_rollout`: one iteration is a ``lax.scan`` over
+``num_steps`` steps of ``num_envs`` envs with a Gaussian MLP policy, generalised advantage estimation
+(Schulman et al. 2016) with bootstrapping on truncation (time limit) and none on termination or
+divergence, then ``update_epochs`` x ``num_minibatches`` clipped-surrogate PPO updates (Schulman et al.
+2017) with optax Adam, all inside one ``jax.jit`` (no host transfer but a few scalars per iteration).
+Observations are normalised with running mean/variance statistics (updated after each iteration, as
+SB3's VecNormalize). The env reward gets an optional tracking term ``error_cost / (1 + (e / error_scale)^2)`` on
+the error ``e`` that the benchmark scores (:data:`~sixdof.baselines.scenarios.ENV_METRICS`): quadratic near
+the target like the RMSE, with gradient left far from it (the slope peaks at e = error_scale / sqrt 3), and
+positive, so ending an episode early never pays. The sum is scaled by ``reward_scale``.
+
+Why our own PPO: the env is already a pure JAX function, so a ~300-line trainer on optax keeps rollouts and
+updates in one compiled program; the maintained JAX RL libraries either bring their own env API (brax,
+gymnax-based PureJaxRL scripts are not a library) or pull in a larger stack than optax.
+
+Every ``eval_every`` iterations the deterministic policy runs ``n_eval_envs`` seeded episodes (seed
+``eval_seed + k``, on device) and the tracking RMSE of :data:`~sixdof.baselines.scenarios.ENV_METRICS`
+is recorded next to the PID's on the same episodes. The run directory gets ``curve.csv`` (iteration, env
+steps, wall seconds, mean reward, eval RMSE, PID RMSE), ``curve.png``, ``policy.zip`` (final) and
+``best_policy.zip`` (lowest eval RMSE): zips with ``sixdof_meta.json`` (algo ``ppo-jax``, the observation
+statistics, the net) and ``actor.npz``; :func:`sixdof.baselines.train.load_policy` loads them into a
+numpy :class:`MLPPolicy` (no JAX needed to act).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+import time
+import zipfile
+from pathlib import Path
+from typing import Any, Mapping, NamedTuple
+
+import numpy as np
+
+__all__ = ["PPOJaxConfig", "MLPPolicy", "train_ppo_jax", "save_mlp_policy", "load_mlp_policy", "config_keys",
+           "make_config", "gae_advantages"]
+
+META_NAME = "sixdof_meta.json"
+ACTOR_NAME = "actor.npz"
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOJaxConfig:
+    """Hyperparameters of :func:`train_ppo_jax` (YAML ``baselines/hyperparams/ppo-jax.yaml`` keys)."""
+
+    n_timesteps: int = 20_000_000  # env steps in total (rounded up to whole iterations: num_envs x num_steps)
+    num_envs: int = 1024
+    num_steps: int = 32  # rollout length per iteration
+    update_epochs: int = 4
+    num_minibatches: int = 16
+    learning_rate: float = 3e-4
+    lr_schedule: str = "linear"  # "linear" (to 0 at the end) or "constant"
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    hidden: tuple[int, ...] = (64, 64)
+    log_std_init: float = -1.0
+    action_bias: float = 0.0  # initial mean action (e.g. the hover command)
+    reward_scale: float = 1.0
+    error_cost: float = 0.0  # extra reward c / (1 + (e / error_scale)^2) on the tracking error e: in (0, c]
+    error_scale: float = 1.0  # in the error's unit (ENV_METRICS), e.g. m
+    obs_clip: float = 10.0
+    eval_every: int = 10  # iterations between evaluations (0: only at the end)
+    n_eval_envs: int = 16
+    eval_seed: int = 100_000
+    env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+
+    def validate(self) -> None:
+        for name in ("n_timesteps", "num_envs", "num_steps", "update_epochs", "num_minibatches", "n_eval_envs"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if (int(self.num_envs) * int(self.num_steps)) % int(self.num_minibatches):
+            raise ValueError(f"num_envs x num_steps ({self.num_envs} x {self.num_steps}) must be divisible by "
+                             f"num_minibatches ({self.num_minibatches})")
+        if self.lr_schedule not in ("linear", "constant"):
+            raise ValueError(f"lr_schedule must be 'linear' or 'constant', got {self.lr_schedule!r}")
+        for name in ("learning_rate", "reward_scale", "obs_clip", "error_scale"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not (0 < float(self.gamma) <= 1 and 0 <= float(self.gae_lambda) <= 1):
+            raise ValueError(f"gamma must be in (0, 1] and gae_lambda in [0, 1], got {self.gamma}, {self.gae_lambda}")
+
+
+def config_keys() -> tuple[str, ...]:
+    """The accepted hyperparameter keys."""
+    return tuple(f.name for f in dataclasses.fields(PPOJaxConfig))
+
+
+def make_config(hp: Mapping[str, Any]) -> PPOJaxConfig:
+    """A validated :class:`PPOJaxConfig` from a YAML entry plus overrides (unknown keys raise ValueError)."""
+    unknown = sorted(set(hp) - set(config_keys()))
+    if unknown:
+        raise ValueError(f"unknown ppo-jax hyperparameter(s) {unknown}; accepted: {', '.join(config_keys())}")
+    kw = dict(hp)
+    if "hidden" in kw:
+        kw["hidden"] = tuple(int(h) for h in kw["hidden"])
+    for name, f in PPOJaxConfig.__dataclass_fields__.items():
+        if name in kw and f.type in ("int", "float"):
+            kw[name] = int(float(kw[name])) if f.type == "int" else float(kw[name])
+    cfg = PPOJaxConfig(**kw)
+    cfg.validate()
+    return cfg
+
+
+# --------------------------------------------------------------------------------------------------
+# Networks (plain pytrees) and the numpy policy
+# --------------------------------------------------------------------------------------------------
+
+
+def _mlp_init(key: Any, sizes: list[int], last_scale: float) -> list[dict[str, Any]]:
+    import jax
+    import jax.numpy as jnp
+
+    layers = []
+    keys = jax.random.split(key, len(sizes) - 1)
+    for i, (m, n) in enumerate(zip(sizes[:-1], sizes[1:])):
+        scale = last_scale if i == len(sizes) - 2 else math.sqrt(2.0)
+        w = jax.nn.initializers.orthogonal(scale)(keys[i], (m, n), jnp.float32)
+        layers.append({"w": w, "b": jnp.zeros(n, jnp.float32)})
+    return layers
+
+
+def _mlp(layers: list[dict[str, Any]], x: Any, xp: Any) -> Any:
+    for layer in layers[:-1]:
+        x = xp.tanh(x @ layer["w"] + layer["b"])
+    return x @ layers[-1]["w"] + layers[-1]["b"]
+
+
+class ObsStats(NamedTuple):
+    mean: Any
+    var: Any
+    count: Any
+
+
+def _normalize(obs: Any, stats: ObsStats, clip: float, xp: Any) -> Any:
+    return xp.clip((obs - stats.mean) / xp.sqrt(stats.var + 1e-8), -clip, clip)
+
+
+class MLPPolicy:
+    """A policy trained by :func:`train_ppo_jax`, acting in numpy: ``reset()``, ``act(obs)`` (batched or single).
+
+    The observation is normalised with the training statistics, the actor MLP (tanh hidden layers) gives
+    the mean action, clipped to [-1, 1] (deterministic).
+    """
+
+    def __init__(self, layers: list[dict[str, np.ndarray]], mean: np.ndarray, var: np.ndarray, clip: float,
+                 meta: Mapping[str, Any] | None = None, name: str | None = None):
+        self.layers = [{k: np.asarray(v, dtype=np.float64) for k, v in layer.items()} for layer in layers]
+        self.stats = ObsStats(np.asarray(mean, np.float64), np.asarray(var, np.float64), 0)
+        self.clip = float(clip)
+        self.meta = dict(meta or {})
+        self.name = name or "PPO-JAX"
+        self.residual_scale = 0.0
+
+    @property
+    def env_id(self) -> str | None:
+        return self.meta.get("env_id")
+
+    @property
+    def observation_shape(self) -> tuple[int, ...]:
+        return (int(self.layers[0]["w"].shape[0]),)
+
+    def reset(self) -> None:
+        """No state to reset (the MLP is memoryless)."""
+
+    def act(self, obs: Any) -> np.ndarray:
+        x = _normalize(np.asarray(obs, dtype=np.float64), self.stats, self.clip, np)
+        return np.clip(_mlp(self.layers, x, np), -1.0, 1.0)
+
+
+def save_mlp_policy(path: str | Path, layers: Any, stats: ObsStats, clip: float, meta: Mapping[str, Any]) -> Path:
+    """Write a policy zip: ``sixdof_meta.json`` (with the observation statistics) and ``actor.npz``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {f"{i}_{k}": np.asarray(v, dtype=np.float32) for i, layer in enumerate(layers) for k, v in layer.items()}
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    full = dict(meta, algo="ppo-jax", n_layers=len(layers),
+                obs_normalization={"mean": np.asarray(stats.mean, np.float64).tolist(),
+                                   "var": np.asarray(stats.var, np.float64).tolist(), "clip_obs": float(clip)})
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr(META_NAME, json.dumps(full, indent=1))
+        archive.writestr(ACTOR_NAME, buf.getvalue())
+    return path
+
+
+def load_mlp_policy(path: str | Path) -> MLPPolicy:
+    """Load a zip written by :func:`save_mlp_policy`."""
+    with zipfile.ZipFile(path) as archive:
+        meta = json.loads(archive.read(META_NAME))
+        data = np.load(io.BytesIO(archive.read(ACTOR_NAME)))
+        layers = [{"w": data[f"{i}_w"], "b": data[f"{i}_b"]} for i in range(int(meta["n_layers"]))]
+    norm = meta["obs_normalization"]
+    return MLPPolicy(layers, np.asarray(norm["mean"]), np.asarray(norm["var"]), norm["clip_obs"], meta)
+
+
+# --------------------------------------------------------------------------------------------------
+# Trainer
+# --------------------------------------------------------------------------------------------------
+
+
+class TrainState(NamedTuple):
+    params: Any  # {"actor": layers, "critic": layers, "log_std": (A,)}
+    opt_state: Any
+    stats: ObsStats
+
+
+def _update_stats(stats: ObsStats, batch: Any, jnp: Any) -> ObsStats:
+    """Parallel (Chan et al.) update of running mean/variance with a (B, D) batch."""
+    b_mean, b_var, n = jnp.mean(batch, axis=0), jnp.var(batch, axis=0), batch.shape[0]
+    total = stats.count + n
+    delta = b_mean - stats.mean
+    mean = stats.mean + delta * n / total
+    m2 = stats.var * stats.count + b_var * n + delta**2 * stats.count * n / total
+    return ObsStats(mean, m2 / total, total)
+
+
+def gae_advantages(rewards: Any, values: Any, next_values: Any, done: Any, gamma: float, lam: float) -> Any:
+    """Generalised advantage estimates (Schulman et al. 2016, eq. 16) over a (K, N) rollout.
+
+    ``next_values[t]`` is the value of the state after step ``t`` (0 where the episode really ended; the
+    value of the final observation where it was truncated); ``done[t]`` cuts the recursion between episodes:
+    A_t = delta_t + gamma lam (1 - done_t) A_{t+1}, delta_t = r_t + gamma V'_t - V_t.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    delta = rewards + gamma * next_values - values
+
+    def step(a_next, x):
+        d, dn = x
+        a = d + gamma * lam * (1.0 - dn) * a_next
+        return a, a
+
+    _, adv = jax.lax.scan(step, jnp.zeros_like(values[0]), (delta, jnp.asarray(done, values.dtype)), reverse=True)
+    return adv
+
+
+def _build(cfg: PPOJaxConfig, venv: Any, eval_venv: Any, error_key: str, n_iterations: int) -> tuple[Any, Any, Any]:
+    """(init_fn(key) -> TrainState, iteration_fn(ts, carry, key) -> (ts, carry, metrics), eval_fn(ts, carry) -> rmse)."""
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    from sixdof.envs.shell import make_rollout
+
+    obs_size = int(venv.single_observation_space.shape[0])
+    act_size = int(venv.single_action_space.shape[0])
+    clip = float(cfg.obs_clip)
+    n_updates = n_iterations * cfg.update_epochs * cfg.num_minibatches
+    lr: Any = (optax.linear_schedule(cfg.learning_rate, 0.0, n_updates) if cfg.lr_schedule == "linear"
+               else cfg.learning_rate)
+    opt = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(lr, eps=1e-5))
+
+    def init(key):
+        ka, kc = jax.random.split(key)
+        actor = _mlp_init(ka, [obs_size, *cfg.hidden, act_size], 0.01)
+        actor[-1]["b"] = jnp.full(act_size, cfg.action_bias, jnp.float32)
+        params = {"actor": actor, "critic": _mlp_init(kc, [obs_size, *cfg.hidden, 1], 1.0),
+                  "log_std": jnp.full(act_size, cfg.log_std_init, jnp.float32)}
+        stats = ObsStats(jnp.zeros(obs_size), jnp.ones(obs_size), jnp.asarray(1e-4))
+        return TrainState(params, opt.init(params), stats)
+
+    def value(params, obs_n):
+        return _mlp(params["critic"], obs_n, jnp)[..., 0]
+
+    def log_prob(params, obs_n, u):
+        mean = _mlp(params["actor"], obs_n, jnp)
+        log_std = params["log_std"]
+        z = (u - mean) / jnp.exp(log_std)
+        return jnp.sum(-0.5 * z * z - log_std - 0.5 * math.log(2 * math.pi), axis=-1)
+
+    def sample_policy(pp, obs, key):
+        params, stats = pp
+        obs_n = _normalize(obs, stats, clip, jnp)
+        mean = _mlp(params["actor"], obs_n, jnp)
+        u = mean + jnp.exp(params["log_std"]) * jax.random.normal(key, mean.shape)
+        return u, (u, log_prob(params, obs_n, u), value(params, obs_n))
+
+    def greedy_policy(pp, obs, key):
+        params, stats = pp
+        return _mlp(params["actor"], _normalize(obs, stats, clip, jnp), jnp)
+
+    rollout = make_rollout(venv, sample_policy, cfg.num_steps)
+    eval_steps = int(eval_venv.max_episode_steps or 500)
+    eval_rollout = make_rollout(eval_venv, greedy_policy, eval_steps)
+
+    def loss_fn(params, mb):
+        obs_n, u, logp_old, adv, ret = mb
+        ratio = jnp.exp(log_prob(params, obs_n, u) - logp_old)
+        adv = (adv - jnp.mean(adv)) / (jnp.std(adv) + 1e-8)
+        pg = -jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv))
+        v_loss = 0.5 * jnp.mean((value(params, obs_n) - ret) ** 2)
+        entropy = jnp.sum(params["log_std"] + 0.5 * math.log(2 * math.pi * math.e))
+        return pg + cfg.vf_coef * v_loss - cfg.ent_coef * entropy, (pg, v_loss)
+
+    grad_fn = jax.grad(loss_fn, has_aux=True)
+
+    def iteration(ts: TrainState, carry, key):
+        k_roll, k_perm = jax.random.split(key)
+        carry, ro = rollout(carry, (ts.params, ts.stats), k_roll)
+        u, logp, v = ro.aux
+        norm = lambda o: _normalize(o, ts.stats, clip, jnp)
+        done = ro.terminated | ro.truncated
+        stop = ro.terminated | ro.info["diverged"]  # no bootstrap: a real end (or a diverged state)
+        v_final = value(ts.params, norm(jnp.nan_to_num(ro.info["final_obs"])))
+        v_seq = jnp.concatenate([v[1:], value(ts.params, norm(ro.next_obs))[None]], axis=0)
+        v_next = jnp.where(stop, 0.0, jnp.where(done, v_final, v_seq))
+        e2 = (jnp.nan_to_num(ro.info[error_key], nan=1e3) / cfg.error_scale) ** 2
+        r = (jnp.nan_to_num(ro.rewards) + cfg.error_cost / (1.0 + e2)) * cfg.reward_scale
+        adv = gae_advantages(r, v, v_next, done, cfg.gamma, cfg.gae_lambda)
+        ret = adv + v
+        batch = (norm(ro.obs), u, logp, adv, ret)
+        batch = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), batch)
+        n = batch[0].shape[0]
+
+        def epoch(state, k):
+            perm = jax.random.permutation(k, n).reshape(cfg.num_minibatches, -1)
+
+            def minibatch(st, idx):
+                params, opt_state = st
+                grads, (pg, vl) = grad_fn(params, jax.tree_util.tree_map(lambda x: x[idx], batch))
+                updates, opt_state = opt.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), (pg, vl)
+
+            return jax.lax.scan(minibatch, state, perm)
+
+        (params, opt_state), (pg, vl) = jax.lax.scan(epoch, (ts.params, ts.opt_state),
+                                                     jax.random.split(k_perm, cfg.update_epochs))
+        stats = _update_stats(ts.stats, ro.obs.reshape(-1, obs_size), jnp)
+        metrics = {"reward": jnp.mean(ro.rewards), "episodes": jnp.sum(done), "policy_loss": jnp.mean(pg),
+                   "value_loss": jnp.mean(vl), "error": jnp.mean(ro.info[error_key])}
+        return TrainState(params, opt_state, stats), carry, metrics
+
+    def evaluate(ts: TrainState, carry):
+        """RMSE of the tracking error over each env's first episode (the last error held after it ends)."""
+        _, ro = eval_rollout(carry, (ts.params, ts.stats), jax.random.PRNGKey(0))
+        err = jnp.abs(ro.info[error_key])
+        done = ro.terminated | ro.truncated
+        ended_before = jnp.cumsum(done, axis=0) - done > 0  # (K, N): an earlier step ended the episode
+
+        def hold(last, x):
+            e, gone = x
+            cur = jnp.where(gone, last, e)
+            return cur, cur
+
+        _, held = jax.lax.scan(hold, err[0], (err, ended_before))
+        return jnp.mean(jnp.sqrt(jnp.mean(held**2, axis=0)))
+
+    return jax.jit(init), jax.jit(iteration), jax.jit(evaluate)
+
+
+def _pid_rmse(env_id: str, n: int, seed: int, steps: int, env_kwargs: Mapping[str, Any]) -> float:
+    """The tuned PID's mean RMSE on the evaluation episodes (same seeds and protocol as the in-training eval)."""
+    import gymnasium as gym
+
+    from sixdof.baselines.agent import make_pid
+    from sixdof.baselines.evaluate import episode_metrics, run_episodes
+
+    venv = gym.make_vec(env_id, num_envs=n, max_episode_steps=steps, **dict(env_kwargs))
+    data = run_episodes(venv, make_pid(venv), env_id, seed, steps)
+    venv.close()
+    return float(np.mean([episode_metrics(data, i, env_id, steps)["rmse"] for i in range(n)]))
+
+
+def _plot_curve(rows: list[dict[str, float]], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ev = [r for r in rows if np.isfinite(r["eval_rmse"])]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, key, label in ((axes[0], "env_steps", "env steps"), (axes[1], "wall_s", "wall time [s]")):
+        ax.plot([r[key] for r in ev], [r["eval_rmse"] for r in ev], "o-", ms=3, label="PPO-JAX (greedy)")
+        if ev:
+            ax.axhline(ev[0]["pid_rmse"], color="k", ls="--", label="tuned PID")
+        ax.set_xlabel(label)
+        ax.set_ylabel("tracking RMSE")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def train_ppo_jax(env_id: str, hyperparams: Mapping[str, Any], run_dir: str | Path, seed: int = 0,
+                  timesteps: int | None = None, max_wall_time: float | None = None, verbose: int = 1,
+                  command: str | None = None) -> dict[str, Any]:
+    """Train PPO on the native JAX vector env of ``env_id``; write the run directory (see the module docstring).
+
+    ``hyperparams``: :class:`PPOJaxConfig` keys (YAML entry plus overrides); ``timesteps`` overrides
+    ``n_timesteps`` and is rounded up to whole iterations (printed). ``max_wall_time`` [s] stops early.
+    Returns a summary dict (timesteps, wall time, best eval RMSE, PID RMSE, time to beat the PID, paths).
+    """
+    import gymnasium as gym
+    import jax
+
+    from sixdof.baselines.scenarios import ENV_METRICS
+
+    import sixdof  # noqa: F401  (registers the ids)
+
+    hp = dict(hyperparams)
+    if timesteps is not None:
+        hp["n_timesteps"] = int(timesteps)
+    cfg = make_config(hp)
+    run = Path(run_dir)
+    run.mkdir(parents=True, exist_ok=True)
+    error_key = str(ENV_METRICS.get(env_id, {}).get("error_key", "position_error"))
+    per_iter = cfg.num_envs * cfg.num_steps
+    n_iter = max(1, -(-int(cfg.n_timesteps) // per_iter))
+    if verbose and n_iter * per_iter != int(cfg.n_timesteps):
+        print(f"ppo-jax: {cfg.n_timesteps} timesteps rounded up to {n_iter} iterations x {per_iter} "
+              f"(num_envs {cfg.num_envs} x num_steps {cfg.num_steps}) = {n_iter * per_iter}")
+    kw = dict(cfg.env_kwargs)
+    venv = gym.make_vec(env_id, num_envs=cfg.num_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP, **kw)
+    eval_kw = {k: v for k, v in kw.items() if k != "randomize"}  # evaluate on the nominal env
+    eval_venv = gym.make_vec(env_id, num_envs=cfg.n_eval_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
+                             **eval_kw)
+    steps = int(eval_venv.unwrapped.max_episode_steps or 500)
+    t_start = time.perf_counter()
+    pid = _pid_rmse(env_id, cfg.n_eval_envs, cfg.eval_seed, steps, eval_kw)
+    venv.reset(seed=seed)
+    eval_venv.reset(seed=cfg.eval_seed)
+    carry, eval_carry = venv.unwrapped.carry, eval_venv.unwrapped.carry
+    init, iteration, evaluate = _build(cfg, venv.unwrapped, eval_venv.unwrapped, error_key, n_iter)
+    key = jax.random.PRNGKey(seed)
+    key, k0 = jax.random.split(key)
+    ts = init(k0)
+    meta = {"env_id": env_id, "seed": seed, "config": {k: (list(v) if isinstance(v, tuple) else v)
+                                                        for k, v in dataclasses.asdict(cfg).items()},
+            "env_kwargs": json.loads(json.dumps(dict(cfg.env_kwargs), default=str)), "command": command or ""}
+    rows: list[dict[str, float]] = []
+    best = (math.inf, None)
+    beat_at: dict[str, float] | None = None
+    t_train = time.perf_counter()
+    rmse0 = float(evaluate(ts, eval_carry))  # the untrained policy: the curve's start
+    rows.append({"iteration": 0, "env_steps": 0, "wall_s": time.perf_counter() - t_train, "reward": math.nan,
+                 "eval_rmse": rmse0, "pid_rmse": pid})
+    for it in range(1, n_iter + 1):
+        key, k = jax.random.split(key)
+        ts, carry, m = iteration(ts, carry, k)
+        last = it == n_iter or (max_wall_time is not None and time.perf_counter() - t_train > max_wall_time)
+        row = {"iteration": it, "env_steps": it * per_iter, "wall_s": time.perf_counter() - t_train,
+               "reward": float(m["reward"]), "eval_rmse": math.nan, "pid_rmse": pid}
+        if (cfg.eval_every and it % cfg.eval_every == 0) or last:
+            rmse = float(evaluate(ts, eval_carry))
+            row.update(eval_rmse=rmse, wall_s=time.perf_counter() - t_train)
+            if rmse < best[0]:
+                best = (rmse, jax.device_get(ts))
+                save_mlp_policy(run / "best_policy.zip", best[1].params["actor"], best[1].stats, cfg.obs_clip,
+                                dict(meta, timesteps=it * per_iter, eval_rmse=rmse))
+            if beat_at is None and rmse <= pid:
+                beat_at = {"env_steps": it * per_iter, "wall_s": row["wall_s"]}
+            if verbose:
+                print(f"it {it:5d}  steps {it * per_iter:>10d}  {row['wall_s']:7.1f} s  reward/step {row['reward']:.3f}  "
+                      f"eval RMSE {rmse:.4f}  (PID {pid:.4f})", flush=True)
+        rows.append(row)
+        if last:
+            break
+    wall = time.perf_counter() - t_train
+    host = jax.device_get(ts)
+    save_mlp_policy(run / "policy.zip", host.params["actor"], host.stats, cfg.obs_clip,
+                    dict(meta, timesteps=rows[-1]["env_steps"], eval_rmse=rows[-1]["eval_rmse"]))
+    with open(run / "curve.csv", "w") as f:
+        f.write(",".join(rows[0]) + "\n")
+        f.writelines(",".join(f"{r[k]:.6g}" for k in rows[0]) + "\n" for r in rows)
+    _plot_curve(rows, run / "curve.png", f"ppo-jax on {env_id} (seed {seed}, {cfg.num_envs} envs)")
+    summary = {"algo": "ppo-jax", "env_id": env_id, "seed": seed, "timesteps": int(rows[-1]["env_steps"]),
+               "wall_time_s": wall, "setup_s": t_train - t_start, "best_eval_rmse": best[0], "pid_rmse": pid,
+               "beat_pid_at": beat_at, "policy": str(run / "policy.zip"), "best_policy": str(run / "best_policy.zip")}
+    (run / "summary.json").write_text(json.dumps(summary, indent=1))
+    venv.close()
+    eval_venv.close()
+    return summary

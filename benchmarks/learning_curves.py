@@ -1,0 +1,104 @@
+"""Learning curves of ppo-jax runs against the tuned PID: tracking RMSE over env steps and over wall seconds.
+
+Usage::
+
+    python -m sixdof.benchmarks.learning_curves runs/ppo-jax/QuadHover-v0_s* --out docs/learning_QuadHover-v0.png
+
+Each run directory holds ``curve.csv`` (written by ``python -m sixdof.baselines.train --algo ppo-jax``):
+iteration, env steps, wall seconds, mean reward, greedy-policy evaluation RMSE and the PID's RMSE on the
+same evaluation episodes. The figure has one line per run (training seed) and the PID as a dashed line; the
+table printed lists per run the best RMSE, the PID's, and the env steps / wall seconds at which the policy
+first reached the PID (or "not reached").
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Sequence
+
+__all__ = ["read_curve", "plot_runs", "main"]
+
+
+def read_curve(run: str | Path) -> list[dict[str, float]]:
+    """The rows of ``<run>/curve.csv`` as floats (a missing file or column raises ValueError naming it)."""
+    path = Path(run) / "curve.csv"
+    if not path.is_file():
+        raise ValueError(f"{path}: no such file (not a ppo-jax run directory)")
+    with open(path) as f:
+        rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+    need = {"env_steps", "wall_s", "eval_rmse", "pid_rmse"}
+    if not rows or not need <= set(rows[0]):
+        raise ValueError(f"{path}: expected columns {sorted(need)}")
+    return rows
+
+
+def _label(run: Path) -> str:
+    summary = run / "summary.json"
+    if summary.is_file():
+        s = json.loads(summary.read_text())
+        return f"seed {s.get('seed', '?')}"
+    return run.name
+
+
+def plot_runs(runs: Sequence[str | Path], out: str | Path, title: str | None = None) -> list[dict[str, object]]:
+    """Plot the runs' curves into ``out`` (PNG); returns one summary row per run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    table: list[dict[str, object]] = []
+    pid = math.nan
+    for run in map(Path, runs):
+        rows = [r for r in read_curve(run) if math.isfinite(r["eval_rmse"])]
+        pid = rows[0]["pid_rmse"]
+        for ax, key in zip(axes, ("env_steps", "wall_s")):
+            ax.plot([r[key] for r in rows], [r["eval_rmse"] for r in rows], "-", lw=1.3, label=_label(run))
+        first = next((r for r in rows if r["eval_rmse"] <= r["pid_rmse"]), None)
+        table.append({"run": str(run), "best_rmse": min(r["eval_rmse"] for r in rows), "pid_rmse": pid,
+                      "beat_at_steps": first["env_steps"] if first else None,
+                      "beat_at_wall_s": first["wall_s"] if first else None})
+    for ax, xl in zip(axes, ("env steps", "wall time [s] (this machine)")):
+        ax.axhline(pid, color="k", ls="--", lw=1, label="tuned PID")
+        ax.set_xlabel(xl)
+        ax.set_ylabel("tracking RMSE (greedy policy, 16 seeded episodes)")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title or "ppo-jax learning curves")
+    fig.tight_layout()
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return table
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m sixdof.benchmarks.learning_curves", description=__doc__.split("\n\n")[0])
+    p.add_argument("runs", nargs="+", help="ppo-jax run directories (with curve.csv)")
+    p.add_argument("--out", required=True, help="PNG to write")
+    p.add_argument("--title", default=None)
+    args = p.parse_args(argv)
+    try:
+        table = plot_runs(args.runs, args.out, args.title)
+    except ValueError as exc:
+        print(f"{p.prog}: error: {exc}", file=sys.stderr)
+        return 2
+    print("| run | best RMSE | PID RMSE | reached the PID at (env steps) | (wall s) |")
+    print("|---|---|---|---|---|")
+    for r in table:
+        steps = f"{r['beat_at_steps']:.3g}" if r["beat_at_steps"] is not None else "not reached"
+        wall = f"{r['beat_at_wall_s']:.0f}" if r["beat_at_wall_s"] is not None else "-"
+        print(f"| {r['run']} | {r['best_rmse']:.4f} | {r['pid_rmse']:.4f} | {steps} | {wall} |")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
