@@ -69,11 +69,13 @@ class PPOJaxConfig:
     max_grad_norm: float = 0.5
     hidden: tuple[int, ...] = (64, 64)
     log_std_init: float = -1.0
-    action_bias: float = 0.0  # initial mean action (e.g. the hover command)
+    action_bias: Any = 0.0  # initial mean action: a number or one per action (e.g. the hover command)
     reward_scale: float = 1.0
     error_cost: float = 0.0  # extra reward c / (1 + (e / error_scale)^2) on the tracking error e: in (0, c]
     error_scale: float = 1.0  # in the error's unit (ENV_METRICS), e.g. m
     obs_clip: float = 10.0
+    train_episode_steps: int = 0  # > 0: training episodes truncated after this many steps (more starts per
+    #                               sample, bootstrapped at the cut, so the objective is unchanged); 0: the env's
     eval_every: int = 10  # iterations between evaluations (0: only at the end)
     n_eval_envs: int = 16
     eval_seed: int = 100_000
@@ -108,6 +110,8 @@ def make_config(hp: Mapping[str, Any]) -> PPOJaxConfig:
     kw = dict(hp)
     if "hidden" in kw:
         kw["hidden"] = tuple(int(h) for h in kw["hidden"])
+    if isinstance(kw.get("action_bias"), (list, tuple)):
+        kw["action_bias"] = tuple(float(b) for b in kw["action_bias"])
     for name, f in PPOJaxConfig.__dataclass_fields__.items():
         if name in kw and f.type in ("int", "float"):
             kw[name] = int(float(kw[name])) if f.type == "int" else float(kw[name])
@@ -269,7 +273,7 @@ def _build(cfg: PPOJaxConfig, venv: Any, eval_venv: Any, error_key: str, n_itera
     def init(key):
         ka, kc = jax.random.split(key)
         actor = _mlp_init(ka, [obs_size, *cfg.hidden, act_size], 0.01)
-        actor[-1]["b"] = jnp.full(act_size, cfg.action_bias, jnp.float32)
+        actor[-1]["b"] = jnp.broadcast_to(jnp.asarray(cfg.action_bias, jnp.float32), (act_size,)) * 1.0
         params = {"actor": actor, "critic": _mlp_init(kc, [obs_size, *cfg.hidden, 1], 1.0),
                   "log_std": jnp.full(act_size, cfg.log_std_init, jnp.float32)}
         stats = ObsStats(jnp.zeros(obs_size), jnp.ones(obs_size), jnp.asarray(1e-4))
@@ -429,13 +433,19 @@ def train_ppo_jax(env_id: str, hyperparams: Mapping[str, Any], run_dir: str | Pa
         print(f"ppo-jax: {cfg.n_timesteps} timesteps rounded up to {n_iter} iterations x {per_iter} "
               f"(num_envs {cfg.num_envs} x num_steps {cfg.num_steps}) = {n_iter * per_iter}")
     kw = dict(cfg.env_kwargs)
+    if cfg.train_episode_steps > 0:
+        kw["max_episode_steps"] = int(cfg.train_episode_steps)
     venv = gym.make_vec(env_id, num_envs=cfg.num_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP, **kw)
-    eval_kw = {k: v for k, v in kw.items() if k != "randomize"}  # evaluate on the nominal env
+    kw.pop("max_episode_steps", None)
+    from sixdof.baselines.evaluate import OBSERVATION_KWARGS
+
+    # evaluate on the nominal env (the benchmark's), keeping only what changes the policy's observation
+    eval_kw = {k: v for k, v in kw.items() if k in OBSERVATION_KWARGS}
     eval_venv = gym.make_vec(env_id, num_envs=cfg.n_eval_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
                              **eval_kw)
     steps = int(eval_venv.unwrapped.max_episode_steps or 500)
     t_start = time.perf_counter()
-    pid = _pid_rmse(env_id, cfg.n_eval_envs, cfg.eval_seed, steps, eval_kw)
+    pid = _pid_rmse(env_id, cfg.n_eval_envs, cfg.eval_seed, steps, {})
     venv.reset(seed=seed)
     eval_venv.reset(seed=cfg.eval_seed)
     carry, eval_carry = venv.unwrapped.carry, eval_venv.unwrapped.carry
