@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import warnings
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, cast
 
 import numpy as np
 
@@ -121,7 +121,7 @@ def _registry() -> dict[str, tuple[str, str]]:
     }
 
 
-def agent_class(env_id: str) -> type:
+def agent_class(env_id: str) -> type[PIDAgent]:
     import importlib
 
     reg = _registry()
@@ -202,7 +202,7 @@ def make_pid(env: Any, gains: Mapping[str, float] | str | Path | None = None, pa
             import sixdof  # noqa: F401  (registers the ids)
 
             e = gym.make(env_id, **env_kwargs)
-            params = e.unwrapped.params
+            params = cast(Any, e.unwrapped).params  # the sixdof env behind gymnasium's generic Env type
             e.close()
     else:
         env_id = env_id_of(env)

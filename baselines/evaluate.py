@@ -48,7 +48,7 @@ import sys
 import time
 import warnings
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence, cast
 
 import numpy as np
 
@@ -156,7 +156,7 @@ def run_episodes(venv: Any, agent: Any, env_id: str, seed: int, steps: int, para
             alive &= ~ended
         if not alive.any():
             break
-    arr = {k: np.asarray(v) if v else None for k, v in rec.items()}
+    arr: dict[str, Any] = {k: np.asarray(v) if v else None for k, v in rec.items()}
     error, pos, tgt = arr["error"], arr["position"], arr["target"]
     axes = tuple(spec["axes"])
     if axes:
@@ -312,7 +312,7 @@ def evaluate(
                 warnings.warn(f"{p} was trained on {pol.env_id}, evaluated on {env_id}", stacklevel=2)
             obs_kw = {k: v for k, v in (pol.meta.get("env_kwargs") or {}).items() if k in OBSERVATION_KWARGS}
             obs_env = gym.make(env_id, **{**dict(env_kwargs or {}), **obs_kw}) if obs_kw else nominal_env
-            want = obs_env.observation_space.shape
+            want = cast(tuple[int, ...], obs_env.observation_space.shape)  # a Box: never None
             if obs_env is not nominal_env:
                 obs_env.close()
             have = tuple(pol.observation_shape)
@@ -324,14 +324,15 @@ def evaluate(
             a.obs_kwargs = {k: v for k, v in (getattr(a, "meta", {}).get("env_kwargs") or {}).items()
                             if k in OBSERVATION_KWARGS}
         names = [getattr(a, "name", type(a).__name__) for a in agents]
-        if len(set(names)) != len(names):  # make the names unique: "<algo> s<training seed>", else "#k"
-            for k, a in enumerate(agents):
-                seed_k = getattr(a, "meta", {}).get("seed") if names.count(names[k]) > 1 else None
+        # make repeated names unique: "<algo> s<training seed>", else "<algo>#k" (unique names stay)
+        for k, a in enumerate(agents):
+            if names.count(names[k]) > 1:
+                seed_k = getattr(a, "meta", {}).get("seed")
                 a.name = f"{names[k]} s{seed_k}" if seed_k is not None else f"{names[k]}#{k}"
-            named = [a.name for a in agents]
-            if len(set(named)) != len(named):
-                for k, a in enumerate(agents):
-                    a.name = f"{names[k]}#{k}"
+        named = [a.name for a in agents]
+        for k, a in enumerate(agents):
+            if named.count(named[k]) > 1:
+                a.name = f"{names[k]}#{k}"
         venvs: dict[str, Any] = {}
         curves[env_id] = []
         for sc in suite:
@@ -341,7 +342,7 @@ def evaluate(
                 key = json.dumps(kw, sort_keys=True, default=repr)
                 if key not in venvs:
                     venv = gym.make_vec(env_id, num_envs=int(episodes), max_episode_steps=n_steps, **kw)
-                    venvs[key] = (venv, _render_fn(venv), venv.unwrapped.params)
+                    venvs[key] = (venv, _render_fn(venv), cast(Any, venv.unwrapped).params)
                 venv, render_fn, nominal = venvs[key]
                 params = sc.params(nominal)
                 params = nominal if params is None else params
@@ -352,11 +353,12 @@ def evaluate(
                     m = episode_metrics(data, i, env_id, n_steps)
                     rows.append(m)
                     ep_rows.append({"env": env_id, "scenario": sc.name, "agent": agent.name, "seed": data.seeds[i], **m})
-                summary = {"env": env_id, "scenario": sc.name, "agent": agent.name, "episodes": len(rows)}
-                for k in rows[0]:
-                    vals = np.asarray([r[k] for r in rows], dtype=np.float64)
-                    summary[k] = float(np.nanmean(vals)) if np.isfinite(vals).any() else math.nan
-                    summary[k + "_std"] = float(np.nanstd(vals)) if np.isfinite(vals).any() else math.nan
+                summary: dict[str, Any] = {"env": env_id, "scenario": sc.name, "agent": agent.name,
+                                           "episodes": len(rows)}
+                for metric in rows[0]:
+                    vals = np.asarray([r[metric] for r in rows], dtype=np.float64)
+                    summary[metric] = float(np.nanmean(vals)) if np.isfinite(vals).any() else math.nan
+                    summary[metric + "_std"] = float(np.nanstd(vals)) if np.isfinite(vals).any() else math.nan
                 sum_rows.append(summary)
                 sc_curves[agent.name] = data
                 if verbose:
@@ -430,9 +432,9 @@ def write_tables(summary: Sequence[Mapping[str, Any]], episodes: Sequence[Mappin
             for r in learned:
                 p = pid.get(r["scenario"])
                 if p and p["rmse"] > 0:
-                    pairs = [(e, by_seed.get((env_id, r["scenario"], "PID", e["seed"]))) for e in episodes
+                    maybe = [(e, by_seed.get((env_id, r["scenario"], "PID", e["seed"]))) for e in episodes
                              if (e["env"], e["scenario"], e["agent"]) == (env_id, r["scenario"], r["agent"])]
-                    pairs = [(e, q) for e, q in pairs if q is not None]
+                    pairs = [(e, q) for e, q in maybe if q is not None]
                     wins = sum(e["rmse"] < q["rmse"] for e, q in pairs)
                     lines.append(f"- {r['scenario']}: {r['agent']} / PID = {r['rmse'] / p['rmse']:.2f}, lower RMSE in "
                                  f"{wins}/{len(pairs)} episodes (success {100 * r['success']:.0f} % vs "
@@ -578,7 +580,7 @@ def check_policy(path: str | Path, env_id: str | None = None) -> Any:
     if env_id is not None:
         obs_kw = {k: v for k, v in (pol.meta.get("env_kwargs") or {}).items() if k in OBSERVATION_KWARGS}
         env = gym.make(env_id, backend="numpy", **obs_kw)
-        want = tuple(env.observation_space.shape)
+        want = tuple(cast(tuple[int, ...], env.observation_space.shape))  # a Box: never None
         env.close()
         have = tuple(pol.observation_shape)
         if want != have:

@@ -58,6 +58,16 @@ class PID:
         b: set-point weight of the proportional term (1: error feedback).
     """
 
+    # Controller state, None until primed (see reset/update); numpy arrays of the broadcast shape otherwise.
+    # Annotation only (no class attribute): Any, because the None/array state is narrowed at run time.
+    I: Any
+    D: Any
+    P: Any
+    v: Any
+    u: Any
+    y_prev: Any
+    _reprime: Any
+
     def __init__(
         self,
         kp: Any,

@@ -39,7 +39,7 @@ import math
 import time
 import zipfile
 from pathlib import Path
-from typing import Any, Mapping, NamedTuple
+from typing import Any, Mapping, NamedTuple, cast
 
 import numpy as np
 
@@ -190,7 +190,8 @@ def save_mlp_policy(path: str | Path, layers: Any, stats: ObsStats, clip: float,
     """Write a policy zip: ``sixdof_meta.json`` (with the observation statistics) and ``actor.npz``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    arrays = {f"{i}_{k}": np.asarray(v, dtype=np.float32) for i, layer in enumerate(layers) for k, v in layer.items()}
+    arrays: dict[str, Any] = {f"{i}_{k}": np.asarray(v, dtype=np.float32)
+                              for i, layer in enumerate(layers) for k, v in layer.items()}
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     full = dict(meta, algo="ppo-jax", n_layers=len(layers),
@@ -443,12 +444,12 @@ def train_ppo_jax(env_id: str, hyperparams: Mapping[str, Any], run_dir: str | Pa
     eval_kw = {k: v for k, v in kw.items() if k in OBSERVATION_KWARGS}
     eval_venv = gym.make_vec(env_id, num_envs=cfg.n_eval_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
                              **eval_kw)
-    steps = int(eval_venv.unwrapped.max_episode_steps or 500)
+    steps = int(cast(Any, eval_venv.unwrapped).max_episode_steps or 500)  # the native sixdof vector env
     t_start = time.perf_counter()
     pid = _pid_rmse(env_id, cfg.n_eval_envs, cfg.eval_seed, steps, {})
     venv.reset(seed=seed)
     eval_venv.reset(seed=cfg.eval_seed)
-    carry, eval_carry = venv.unwrapped.carry, eval_venv.unwrapped.carry
+    carry, eval_carry = cast(Any, venv.unwrapped).carry, cast(Any, eval_venv.unwrapped).carry
     init, iteration, evaluate = _build(cfg, venv.unwrapped, eval_venv.unwrapped, error_key, n_iter)
     key = jax.random.PRNGKey(seed)
     key, k0 = jax.random.split(key)
@@ -457,7 +458,7 @@ def train_ppo_jax(env_id: str, hyperparams: Mapping[str, Any], run_dir: str | Pa
                                                         for k, v in dataclasses.asdict(cfg).items()},
             "env_kwargs": json.loads(json.dumps(dict(cfg.env_kwargs), default=str)), "command": command or ""}
     rows: list[dict[str, float]] = []
-    best = (math.inf, None)
+    best: tuple[float, Any] = (math.inf, None)  # (eval RMSE, TrainState on the host)
     beat_at: dict[str, float] | None = None
     t_train = time.perf_counter()
     rmse0 = float(evaluate(ts, eval_carry))  # the untrained policy: the curve's start

@@ -82,6 +82,11 @@ class QuadPID(PIDAgent):
         "position": {"pos_kp_xy": 1.0, "pos_kp_z": 1.0},
     }
 
+    # per-episode memories (None until the first observation after a reset; then float64 arrays)
+    _yaw_sp: Any
+    _vref_prev: Any
+    _new: Any
+
     @classmethod
     def analytic_gains(cls, params: Any) -> dict[str, float]:
         v = params.vehicle

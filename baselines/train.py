@@ -45,7 +45,7 @@ import sys
 import time
 import zipfile
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence, cast
 
 import gymnasium as gym
 import numpy as np
@@ -499,7 +499,7 @@ class LearnedPolicy:
         self.meta = dict(meta or {})
         norm = self.meta.get("obs_normalization")
         if norm:
-            self._mean = np.asarray(norm["mean"], dtype=np.float64)
+            self._mean: np.ndarray | None = np.asarray(norm["mean"], dtype=np.float64)
             self._scale = 1.0 / np.sqrt(np.asarray(norm["var"], dtype=np.float64) + norm["epsilon"])
             self._clip = float(norm["clip_obs"])
         else:
@@ -737,7 +737,8 @@ def train(
 
     class _SaveBestPolicy(BaseCallback):
         def _on_step(self) -> bool:
-            m = dict(meta, timesteps=int(self.model.num_timesteps), best_mean_reward=float(self.parent.best_mean_reward))
+            parent: Any = self.parent  # the EvalCallback that calls this on a new best
+            m = dict(meta, timesteps=int(self.model.num_timesteps), best_mean_reward=float(parent.best_mean_reward))
             save_policy(self.model, run / "best_policy.zip", self.model.get_vec_normalize_env(), m)
             return True
 
@@ -752,7 +753,7 @@ def train(
 
     class _WallClock(BaseCallback):
         def _on_step(self) -> bool:
-            return time.perf_counter() - t0 < float(max_wall_time)
+            return time.perf_counter() - t0 < float(cast(float, max_wall_time))  # only added when not None
 
     if max_wall_time is not None:
         callbacks.append(_WallClock())

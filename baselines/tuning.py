@@ -39,7 +39,7 @@ import shlex
 import sys
 import time
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, cast
 
 import numpy as np
 
@@ -192,9 +192,10 @@ def tune(env_id: str, seed: int = 0, episodes: int = 8, iters: int = 60, steps: 
     spec = TASKS[env_id]
     cls = agent_class(env_id)
     venv = gym.make_vec(env_id, num_envs=episodes, **env_kwargs)
-    params = venv.unwrapped.params if hasattr(venv, "unwrapped") else venv.params
+    uv: Any = venv.unwrapped if hasattr(venv, "unwrapped") else venv  # the native sixdof vector env
+    params = uv.params
     if steps is None:
-        steps = int(gym.spec(env_id).max_episode_steps)
+        steps = int(cast(int, gym.spec(env_id).max_episode_steps))  # every sixdof id registers a limit
     seeds = [1000 * seed + i for i in range(episodes)]
     base = {k: float(v) for k, v in cls.analytic_gains(params).items()}
     names = groups or cls.tuning_groups(params)

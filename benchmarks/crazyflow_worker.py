@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from typing import Any
 
 ENV_ID = "DroneReachPos-v0"
 
@@ -26,8 +27,8 @@ def _make(n: int):
     env = gym.make_vec(ENV_ID, num_envs=n)
     t1 = time.perf_counter()
     env.reset(seed=0)
-    acts = np.random.default_rng(0).uniform(env.action_space.low, env.action_space.high,
-                                            size=(8,) + env.action_space.shape).astype(np.float32)
+    space: Any = env.action_space  # a Box
+    acts = np.random.default_rng(0).uniform(space.low, space.high, size=(8,) + space.shape).astype(np.float32)
     jax.block_until_ready(env.step(acts[0]))
     t2 = time.perf_counter()
     return env, acts, t1 - t0, t2 - t1

@@ -33,7 +33,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import IO, Any, cast
 
 import gymnasium as gym
 import jax
@@ -47,7 +47,8 @@ from sixdof.envs.registration import ENV_IDS
 def single_rate(env_id: str, repeats: int, min_time: float) -> float:
     env = gym.make(env_id)
     env.reset(seed=0)
-    acts = np.random.default_rng(0).uniform(-1, 1, size=(1000,) + env.action_space.shape).astype(np.float32)
+    shape = cast(tuple[int, ...], env.action_space.shape)  # a Box
+    acts = np.random.default_rng(0).uniform(-1, 1, size=(1000,) + shape).astype(np.float32)
     env.step(acts[0])
     i = {"k": 0}
 
@@ -65,7 +66,8 @@ def single_rate(env_id: str, repeats: int, min_time: float) -> float:
 def vector_rate(env_id: str, n: int, repeats: int, min_time: float) -> float:
     venv = gym.make_vec(env_id, num_envs=n)
     venv.reset(seed=0)
-    acts = np.random.default_rng(0).uniform(-1, 1, size=(8, n) + venv.single_action_space.shape).astype(np.float32)
+    shape = cast(tuple[int, ...], venv.single_action_space.shape)  # a Box
+    acts = np.random.default_rng(0).uniform(-1, 1, size=(8, n) + shape).astype(np.float32)
     venv.step(acts[0])
     i = {"k": 0}
 
@@ -150,10 +152,11 @@ class _Worker:
                                   stderr=subprocess.DEVNULL, text=True, env=env)
 
     def ask(self, line: str) -> dict:
-        self.p.stdin.write(line + "\n")
-        self.p.stdin.flush()
+        stdin, stdout = cast(IO[str], self.p.stdin), cast(IO[str], self.p.stdout)  # both PIPEs
+        stdin.write(line + "\n")
+        stdin.flush()
         while True:  # crazyflow's imports print notes of their own on stdout
-            line = self.p.stdout.readline()
+            line = stdout.readline()
             if not line:
                 raise RuntimeError("the crazyflow worker exited")
             if line.startswith("{"):
@@ -165,8 +168,9 @@ class _Worker:
 
     def close(self) -> None:
         try:
-            self.p.stdin.write("quit\n")
-            self.p.stdin.close()
+            stdin = cast(IO[str], self.p.stdin)  # a PIPE
+            stdin.write("quit\n")
+            stdin.close()
             self.p.wait(timeout=60)
         except (BrokenPipeError, OSError, subprocess.TimeoutExpired):
             self.p.kill()
@@ -194,7 +198,7 @@ def _crazyflow_compile_once(py: Path, cache_dir: str) -> float:
 def _sixdof_counts() -> dict:
     from sixdof.benchmarks.crazyflow_worker import count_eqns, count_hlo
 
-    env = gym.make("QuadHover-v0").unwrapped
+    env: Any = gym.make("QuadHover-v0").unwrapped  # the native sixdof env (its private jitted step)
     env.reset(seed=0)
     a = np.zeros(env.action_space.shape, np.float64)
     args = (env._key, env._flat, jax.numpy.asarray(a))
@@ -207,14 +211,15 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
     if py is None:
         return
     worker = _Worker(py)
-    dt_sixdof = float(gym.make("QuadHover-v0").unwrapped.params.dt)
+    dt_sixdof = float(cast(Any, gym.make("QuadHover-v0").unwrapped).params.dt)
     rows = []
     try:
         for n in sizes:
             cf_setup = worker.ask(f"setup {n}")
             venv = gym.make_vec("QuadHover-v0", num_envs=n)
             venv.reset(seed=0)
-            acts = np.random.default_rng(0).uniform(-1, 1, size=(8, n) + venv.single_action_space.shape).astype(np.float32)
+            shape = cast(tuple[int, ...], venv.single_action_space.shape)  # a Box
+            acts = np.random.default_rng(0).uniform(-1, 1, size=(8, n) + shape).astype(np.float32)
             venv.step(acts[0])
             i = {"k": 0}
 
@@ -249,9 +254,9 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
         single = [_sixdof_compile_once(d1, vector=False) for _ in range(2)]
         vec = [_sixdof_compile_once(d3, vector=True) for _ in range(2)]
         cf = [_crazyflow_compile_once(py, d2) for _ in range(2)]
-    ours = _sixdof_counts()
-    crows.append(["QuadHover-v0 (gym.make)", f"{single[0]:.1f}", f"{single[1]:.1f}", str(ours["jaxpr_eqns"]),
-                  str(ours["hlo_instructions"])])
+    counts = _sixdof_counts()
+    crows.append(["QuadHover-v0 (gym.make)", f"{single[0]:.1f}", f"{single[1]:.1f}", str(counts["jaxpr_eqns"]),
+                  str(counts["hlo_instructions"])])
     crows.append(["QuadHover-v0 (make_vec N=1)", f"{vec[0]:.1f}", f"{vec[1]:.1f}", "", ""])
     crows.append(["DroneReachPos-v0 (make_vec N=1)", f"{cf[0]:.1f}", f"{cf[1]:.1f}", str(cf_counts["jaxpr_eqns"]),
                   str(cf_counts["hlo_instructions"])])
@@ -281,10 +286,10 @@ def main(argv=None) -> None:
         print_graph(args.ids.split(","), sizes)
         return
     print(f"# env steps/s (median of {repeats}); {platform.machine()}, {os.cpu_count()} CPUs, "
-          f"jax {jax.__version__} on {jax.default_backend()}, x64={jax.config.jax_enable_x64}")
+          f"jax {jax.__version__} on {jax.default_backend()}, x64={cast(Any, jax.config).jax_enable_x64}")
     rows = []
     for env_id in args.ids.split(","):
-        task = gym.make(env_id).unwrapped.task
+        task = cast(Any, gym.make(env_id).unwrapped).task
         p = task.default_params()
         sub = getattr(p, "substeps", "?")
         dt = getattr(p, "dt", getattr(task, "dt", "?"))

@@ -108,8 +108,9 @@ def test_cli_rejects_unknown_key_and_resume(tmp_path, capsys):
 def test_learns_to_hover_from_scratch(tmp_path):
     """From a random initial policy (every episode crashes or drifts: RMSE ~2 m) to holding the target within
     a couple of million steps: the learning signal, the advantage signs and the update all have to be right."""
-    hp = dict(n_timesteps=2_000_000, num_envs=512, num_steps=32, num_minibatches=8, eval_every=40,
-              action_bias=-0.11, reward_scale=0.1, error_cost=1.0, n_eval_envs=16, lr_schedule="constant")
+    hp = dict(n_timesteps=1_500_000, num_envs=512, num_steps=32, num_minibatches=8, eval_every=30,
+              action_bias=-0.11, log_std_init=-0.5, reward_scale=0.1, train_episode_steps=100, n_eval_envs=16,
+              lr_schedule="constant")
     s = ppo_jax.train_ppo_jax("QuadHover-v0", hp, tmp_path, seed=0, verbose=0)
     rows = [ln.split(",") for ln in (tmp_path / "curve.csv").read_text().strip().splitlines()[1:]]
     untrained = float(rows[0][4])  # iteration 0

@@ -42,6 +42,9 @@ def test_overrides_and_yaml():
     o = tr.parse_overrides(["learning_rate:3e-4", "n_steps:256", "normalize:false", "policy_kwargs:{net_arch: [8]}"])
     assert o == {"learning_rate": 3e-4, "n_steps": 256, "normalize": False, "policy_kwargs": {"net_arch": [8]}}
     for algo in tr.ALGOS:
+        if algo == "ppo-jax":  # no SB3 keys: its own config (tests/test_ppo_jax.py)
+            assert tr.load_hyperparams(algo, "NoSuchEnv-v9", {"num_envs": 3})["num_envs"] == 3  # default entry
+            continue
         hp = tr.load_hyperparams(algo, ENV, {"n_envs": 3})
         assert hp["n_envs"] == 3 and hp["vec_env"] in tr.VEC_ENVS
         assert tr.load_hyperparams(algo, "NoSuchEnv-v9")["vec_env"] in tr.VEC_ENVS  # default entry

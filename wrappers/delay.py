@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections import deque
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -35,7 +35,7 @@ class ActionDelay(gym.Wrapper):
     def __init__(self, env: gym.Env, steps: int, initial_action: Any = None):
         super().__init__(env)
         self.steps = _check_k(steps)
-        shape = env.action_space.shape
+        shape = cast(tuple[int, ...], env.action_space.shape)  # a Box: shape is never None
         self.initial_action = np.zeros(shape, np.float32) if initial_action is None else np.asarray(initial_action, np.float32)
         if self.initial_action.shape != shape:
             raise ValueError(f"initial_action must have shape {shape}, got {self.initial_action.shape}")
@@ -95,12 +95,12 @@ class VectorActionDelay(gym.vector.VectorWrapper):
     def __init__(self, env: gym.vector.VectorEnv, steps: int):
         super().__init__(env)
         self.steps = _check_k(steps)
-        self._buf = None
-        self._ended = None
+        self._buf: Any = None  # np.ndarray once reset() ran
+        self._ended: Any = None  # (num_envs,) bool np.ndarray once reset() ran
 
     def reset(self, **kwargs: Any):
         obs, info = self.env.reset(**kwargs)
-        self._buf = np.zeros((self.steps,) + self.env.action_space.shape, np.float32)
+        self._buf = np.zeros((self.steps,) + cast(tuple[int, ...], self.env.action_space.shape), np.float32)
         self._ended = np.zeros(self.num_envs, dtype=bool)
         return obs, info
 
@@ -123,8 +123,8 @@ class VectorObservationDelay(gym.vector.VectorWrapper):
     def __init__(self, env: gym.vector.VectorEnv, steps: int):
         super().__init__(env)
         self.steps = _check_k(steps)
-        self._buf = None
-        self._ended = None
+        self._buf: Any = None  # np.ndarray once reset() ran
+        self._ended: Any = None  # (num_envs,) bool np.ndarray once reset() ran
 
     def reset(self, **kwargs: Any):
         obs, info = self.env.reset(**kwargs)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections import deque
-from typing import Any, Sequence
+from typing import Any, Sequence, cast
 
 import gymnasium as gym
 import numpy as np
@@ -35,7 +35,7 @@ class SensorDropout(gym.Wrapper):
             raise ValueError(f"dropout probability p must be in [0, 1], got {p}")
         if mode not in ("hold", "zero"):
             raise ValueError(f"mode must be 'hold' or 'zero', got {mode!r}")
-        n = int(np.prod(env.observation_space.shape))
+        n = int(np.prod(cast(tuple[int, ...], env.observation_space.shape)))  # a Box: shape is never None
         self.groups = [np.asarray(g, dtype=int) for g in (groups if groups is not None else [[i] for i in range(n)])]
         for g in self.groups:
             if g.size == 0 or g.min() < 0 or g.max() >= n:
@@ -56,11 +56,12 @@ class SensorDropout(gym.Wrapper):
 
     def step(self, action: Any):
         obs, r, term, trunc, info = self.env.step(action)
-        dropped = self.rng.uniform(size=len(self.groups)) < self.p
+        rng, last = cast(np.random.Generator, self.rng), cast(np.ndarray, self._last)  # both set by reset()
+        dropped = rng.uniform(size=len(self.groups)) < self.p
         out = obs.copy()
         for g, d in zip(self.groups, dropped):
             if d:
-                out[g] = self._last[g] if self.mode == "hold" else 0.0
+                out[g] = last[g] if self.mode == "hold" else 0.0
         self._last = out.copy()
         info["dropped"] = dropped
         return out, r, term, trunc, info
@@ -84,7 +85,7 @@ class ObservationHistory(gym.Wrapper):
         if int(length) != length or length < 1:
             raise ValueError(f"history length must be a positive integer, got {length!r}")
         self.length = int(length)
-        box = env.observation_space
+        box = cast(spaces.Box, env.observation_space)  # the sixdof envs observe a flat Box
         self.observation_space = spaces.Box(np.tile(box.low.ravel(), self.length), np.tile(box.high.ravel(), self.length),
                                             dtype=box.dtype)
         self._hist: deque = deque(maxlen=self.length)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, cast
 
 import gymnasium as gym
 import numpy as np
@@ -40,7 +40,7 @@ class DomainRandomization(gym.Wrapper):
         super().__init__(env)
         if (ranges is None) == (sampler is None):
             raise ValueError("give exactly one of ranges or sampler")
-        self.nominal = env.unwrapped.params
+        self.nominal = cast(Any, env.unwrapped).params  # the sixdof env behind gymnasium's generic Env type
         self.ranges = dict(ranges or {})
         for path, spec in self.ranges.items():
             _get(self.nominal, path)
@@ -54,7 +54,7 @@ class DomainRandomization(gym.Wrapper):
 
     def sample(self) -> Any:
         """New parameters drawn from the wrapper's generator."""
-        rng = self.rng
+        rng = cast(np.random.Generator, self.rng)  # seeded by reset()
         if self.sampler is not None:
             return self.sampler(rng, self.nominal)
         params = self.nominal

@@ -7,7 +7,7 @@ autoreset mode (one jitted call for the whole batch per step) and translates its
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import Any, Sequence, cast
 
 import gymnasium as gym
 import numpy as np
@@ -95,7 +95,8 @@ class SB3VecEnvAdapter(VecEnv):  # type: ignore[misc,valid-type]
         return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        return [self.venv.render()] + [None] * (self.num_envs - 1)
+        frame = cast("np.ndarray | None", self.venv.render())  # rgb_array mode: one frame (or None)
+        return [frame] + [None] * (self.num_envs - 1)
 
 
 def make_sb3_vec_env(env_id: str, num_envs: int, seed: int | None = None, **kwargs: Any) -> SB3VecEnvAdapter:

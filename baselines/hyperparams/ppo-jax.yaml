@@ -34,9 +34,8 @@ QuadHover-v0:
   # approach from the start is what the RMSE is made of (12M steps: 0.114 m with 5 s episodes, 0.101 with 1 s)
   train_episode_steps: 100
   eval_every: 10
-  env_kwargs:
-    wind_speed: 1.5
-    randomize: {vehicle.mass: 0.2, motor.gain: 0.3}
+  # the nominal env: with wind_speed 1.5 and randomize {vehicle.mass: 0.2, motor.gain: 0.3} the same budget
+  # reached only 0.139 m at 8.5 M steps (PID 0.108), against 0.101 m at 9.8 M nominal
 AUVDepth-v0:
   n_timesteps: 10000000
   num_envs: 1024
