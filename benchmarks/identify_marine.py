@@ -5,7 +5,8 @@ actuator lags and rate limits, its own propeller and damping laws and autopilot;
 as CSV in the project schema and run through the CLI a user runs (``python -m sixdof.identify --vehicle
 auv``, in-process ``main``): calibrate on two clean logs, then diagnose a clean log and logs with an
 undeclared current, buoyancy excess and rudder damage. Prints one table: per case the truth, the first
-effect named, its value, the relative error, and the wall time of the calibration and of each diagnosis.
+effect named, its value, the relative error, and the wall time of the calibration (with its phases: the
+structural fit, each iteration of the loop, the final fit) and of each diagnosis.
 
 ``--duration`` [s] and ``--rate`` [Hz] set the logs (default 300 s at 50 Hz, the issue's figures).
 """
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -65,9 +67,11 @@ def run(out: Path, *, duration: float = 300.0, rate: float = 50.0, baseline_seed
             *map(str, base), "--", *map(str, diag)]
     if quiet:
         args.insert(0, "--quiet")
+    load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
     rc = main(args)
     wall = time.perf_counter() - t0
+    load1 = os.getloadavg()[0]
     res = out / "result"
     summary = json.loads((res / "report.json").read_text())
     cal_rep = json.loads((res / "calibration" / "report.json").read_text())
@@ -81,7 +85,8 @@ def run(out: Path, *, duration: float = 300.0, rate: float = 50.0, baseline_seed
                      "first": first["key"] if first else None, "value": text, "rel_error": err,
                      "ok": (not effects) if want is None else (first is not None and first["key"] == want and err <= 0.25),
                      "runtime_s": rec.get("runtime_s")})
-    return {"rc": rc, "calibration_s": cal_rep.get("runtime_s"), "wall_s": wall, "rows": rows,
+    return {"rc": rc, "calibration_s": cal_rep.get("runtime_s"), "calibration_phases_s": cal_rep.get("timing_s", {}),
+            "wall_s": wall, "load_avg": (load0, load1), "rows": rows,
             "calibration_effects": summary.get("calibration_effects", []), "gate": cal_rep.get("gate"),
             "nrmse_after": {k: v["nrmse"] for k, v in cal_rep["error_after"]["channels"].items()}}
 
@@ -91,13 +96,18 @@ def table(result: dict[str, Any]) -> str:
              f"{', '.join(result['calibration_effects']) or 'none'}; gate "
              f"{'passed' if (result['gate'] or {}).get('passed') else 'FAILED'}; held-out NRMSE "
              + ", ".join(f"{k} {v:.2f}" for k, v in result["nrmse_after"].items()),
+             "calibration phases: " + ", ".join(f"{k.replace('_', ' ')} {v:.1f} s"
+                                                for k, v in result.get("calibration_phases_s", {}).items()
+                                                if k not in ("total", "selection")),
              "| case | truth | effects named (in order) | first effect's value | error | diagnosis s | ok |",
              "|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
         err = "-" if r["rel_error"] != r["rel_error"] or r["expected"] is None else f"{100 * r['rel_error']:.0f} %"
         lines.append(f"| {r['case']} | {r['truth'] or 'none'} | {', '.join(r['effects']) or 'none'} | {r['value']} | "
                      f"{err} | {r['runtime_s']:.1f} | {'yes' if r['ok'] else 'NO'} |")
-    lines.append(f"CLI exit {result['rc']}, wall {result['wall_s']:.1f} s (with log reading and reports)")
+    lines.append(f"CLI exit {result['rc']}, wall {result['wall_s']:.1f} s (with log reading and reports); load "
+                 f"average {result['load_avg'][0]:.1f} before, {result['load_avg'][1]:.1f} after ({os.cpu_count()} "
+                 "cores)")
     return "\n".join(lines)
 
 

@@ -7,6 +7,10 @@
    free ones) would remove. The ``screen_top`` best are then fitted for real (all free parameters plus the
    candidate's, bounded least squares) and cross-validated: K folds (whole files when there are at least K,
    else interleaved time blocks), each fitted on the other folds and scored on its own held-out samples.
+   With ``cv_method="gauss_newton"`` (the simulation-error marine model, whose every evaluation is a
+   simulation) a fold is not refitted: its estimate is one bounded Gauss-Newton step from the full-data fit
+   with the Jacobian that fit ended with (:func:`cross_validate`); the free parameters are then refitted under
+   each iteration's channel weights first, so that the step linearises about the optimum of those weights.
 4. Rank by pooled held-out cost; near-ties (within ``tie_tolerance``) are broken by Delta BIC, and BIC ties
    (within 2) by the physical prior (a CoM offset or a mass change before a constant external torque or
    force, which fit the same data almost equally). The best candidate is added if it is *significant*: held-out cost reduced
@@ -120,6 +124,15 @@ class LoopConfig:
     search_size: int = 3
     search_refine: int = 4
     search_margin: float = 2.0
+    #: cross-validation of a fitted parameter set: "refit" (each fold refitted by least squares from the
+    #: full-data estimate, ``cv_nfev`` evaluations; the nominal cross-validation starts from ``theta0`` with
+    #: ``max_nfev``) or "gauss_newton" (each fold one bounded Gauss-Newton step from the full-data estimate
+    #: with the model's Jacobian there, which the fit has just computed, halved while the fold's training cost
+    #: rises: one simulation per fold instead of a refit; :func:`cross_validate`). The simulation-error
+    #: marine model uses "gauss_newton" (:attr:`~sixdof.identify.marine_sim_model.MarineSimModel.LOOP_SETTINGS`)
+    cv_method: str = "refit"
+    #: relative cost-reduction tolerance of every least-squares fit of the loop (``scipy`` ``ftol``)
+    fit_ftol: float = 1e-8
 
 
 @dataclass
@@ -202,12 +215,21 @@ def make_folds(data: ModelData, k: int) -> tuple[list[np.ndarray], str]:
 
 
 def cross_validate(model: GreyBoxModel, data: ModelData, theta: np.ndarray, free: Sequence[str],
-                   folds: Sequence[np.ndarray], sigma: np.ndarray, max_nfev: int = 30) -> dict[str, Any]:
-    """Per-fold held-out weighted cost, the assembled held-out prediction (N, C) and the fold estimates."""
+                   folds: Sequence[np.ndarray], sigma: np.ndarray, max_nfev: int = 30, method: str = "refit",
+                   ftol: float = 1e-8) -> dict[str, Any]:
+    """Per-fold held-out weighted cost, the assembled held-out prediction (N, C) and the fold estimates.
+
+    ``method`` "refit": each fold's free parameters refitted on the other folds from ``theta`` (``max_nfev``
+    evaluations, ``ftol``); "gauss_newton": :func:`_cv_gauss_newton` (``theta`` must be a fit of ``free`` on
+    all the data; a per-file nuisance model always refits)."""
+    if method not in ("refit", "gauss_newton"):
+        raise ValueError(f"cross-validation method must be 'refit' or 'gauss_newton', got {method!r}")
+    nm = model if isinstance(model, GroupNuisanceModel) else None
+    if method == "gauss_newton" and nm is None:
+        return _cv_gauss_newton(model, data, theta, free, folds, sigma)
     pred = np.zeros_like(data.y_filtered)
     costs = []
     thetas = []
-    nm = model if isinstance(model, GroupNuisanceModel) else None
     for m in folds:
         th = theta
         fr_free = list(free)
@@ -223,7 +245,8 @@ def cross_validate(model: GreyBoxModel, data: ModelData, theta: np.ndarray, free
                 keep.append(n)
             fr_free = keep
         if fr_free:
-            fr = fit(model, data, theta, fr_free, sigma=sigma, mask=~m, max_nfev=max_nfev, uncertainty=False)
+            fr = fit(model, data, theta, fr_free, sigma=sigma, mask=~m, max_nfev=max_nfev, uncertainty=False,
+                     ftol=ftol)
             th = fr.theta
         if nm is not None:
             th = nm.fit_heldout(th, data, m, free, sigma, max_nfev)
@@ -231,6 +254,98 @@ def cross_validate(model: GreyBoxModel, data: ModelData, theta: np.ndarray, free
         pred[m] = yhat[m]
         costs.append(weighted_cost(data.y_filtered - yhat, sigma, m))
         thetas.append(th)
+    return {"costs": np.array(costs), "pred": pred, "thetas": thetas}
+
+
+def _predict_many(model: GreyBoxModel, thetas: Sequence[np.ndarray], data: ModelData) -> list[np.ndarray | None]:
+    """Filtered predictions of several parameter vectors (the model's ``predict_filtered_many`` when it has one,
+    e.g. concurrent simulations); None where the prediction fails (a diverged simulation)."""
+    many = getattr(model, "predict_filtered_many", None)
+    if many is not None:
+        return list(many(thetas, data))
+    out: list[np.ndarray | None] = []
+    for th in thetas:
+        try:
+            y = model.predict_filtered(th, data)
+        except FloatingPointError:
+            y = None
+        out.append(y if y is not None and np.all(np.isfinite(y)) else None)
+    return out
+
+
+def _cv_gauss_newton(model: GreyBoxModel, data: ModelData, theta: np.ndarray, free: Sequence[str],
+                     folds: Sequence[np.ndarray], sigma: np.ndarray, halvings: int = 3) -> dict[str, Any]:
+    """Cross-validation by one Gauss-Newton step per fold (``method="gauss_newton"`` of :func:`cross_validate`).
+
+    ``theta`` is the least-squares estimate of ``free`` on all the data; a fold's estimate (fitted on the other
+    folds) differs from it by a small step, which the linearisation about ``theta`` gives: the bounded
+    linear least-squares step ``min |W (J dx + r)|^2`` over the fold's training rows (``J`` the model's
+    Jacobian at ``theta``, which :func:`~sixdof.identify.fit.fit` computed at its last step, so a model that
+    caches it pays nothing; ``W`` the channel weights ``1/sigma``; scaled by the parameter scales with a
+    1e-9 relative ridge so that unidentifiable directions do not move; ``theta + dx`` kept inside the bounds;
+    solved on the Cholesky factor of the normal equations, p x p).
+    Every fold's step is then simulated (one prediction each, all together); a step that raises the fold's
+    training cost (or diverges) is halved up to ``halvings`` times, else the fold keeps ``theta``. The
+    held-out cost is that of the true (nonlinear) prediction at the fold's estimate."""
+    from scipy.linalg import solve_triangular
+    from scipy.optimize import lsq_linear
+
+    from sixdof.identify.fit import _rows
+
+    theta = np.asarray(theta, dtype=float)
+    y = data.y_filtered
+    base = model.predict_filtered(theta, data)
+    free = list(dict.fromkeys(free))
+    steps = []
+    if free:
+        idx = model.index(free)
+        lo, hi = model.bounds(free)
+        xs = model.scales(free)
+        J = model.jacobian(theta, data, free)
+        lb = np.minimum((lo - theta[idx]) / xs, 0.0)  # theta itself is always admissible
+        ub = np.maximum((hi - theta[idx]) / xs, 0.0)
+        for m in folds:
+            rows = _rows(data, ~m)
+            A = (J[rows] / sigma[None, :, None]).reshape(-1, len(free)) * xs[None, :]
+            b = -((base[rows] - y[rows]) / sigma).ravel()
+            # the same bounded least squares on its p x p normal-equation factor: |A z - b|^2 + ridge |z|^2 =
+            # |R z - R^-T A^T b|^2 + const with R^T R = A^T A + ridge I
+            G = A.T @ A
+            G = G + 1e-9 * max(float(np.max(np.diag(G))), 1e-300) * np.eye(len(free))
+            R = np.linalg.cholesky(G).T
+            c = solve_triangular(R, A.T @ b, trans="T")
+            sol = lsq_linear(R, c, bounds=(lb, ub), method="bvls")
+            steps.append(sol.x * xs)
+    else:
+        idx = np.zeros(0, dtype=int)
+        steps = [np.zeros(0) for _ in folds]
+    train_cost0 = [weighted_cost(y - base, sigma, data.use & ~m) for m in folds]
+    thetas: list[np.ndarray] = [theta] * len(folds)
+    preds: list[np.ndarray] = [base] * len(folds)
+    todo = [k for k, dx in enumerate(steps) if dx.size and np.any(dx != 0)]
+    scale = 1.0
+    for _ in range(halvings + 1):
+        if not todo:
+            break
+        trial = []
+        for k in todo:
+            th = theta.copy()
+            th[idx] = np.clip(theta[idx] + scale * steps[k], *model.bounds(free))
+            trial.append(th)
+        ys = _predict_many(model, trial, data)
+        left = []
+        for k, th, yk in zip(todo, trial, ys):
+            if yk is not None and weighted_cost(y - yk, sigma, data.use & ~folds[k]) <= train_cost0[k]:
+                thetas[k], preds[k] = th, yk
+            else:
+                left.append(k)
+        todo = left
+        scale *= 0.5
+    pred = np.zeros_like(y)
+    costs = []
+    for m, yk in zip(folds, preds):
+        pred[m] = yk[m]
+        costs.append(weighted_cost(y - yk, sigma, m))
     return {"costs": np.array(costs), "pred": pred, "thetas": thetas}
 
 
@@ -415,13 +530,11 @@ def _prune(model: GreyBoxModel, data: ModelData, theta: np.ndarray, theta_start:
     effects whose estimates correlate (> ``prune_correlation``) with the new effect's are tried."""
     res = residuals(model, data, theta)
     sigma = channel_sigma(res, data.use)
-    cur = cross_validate(model, data, theta, free, folds, sigma, cfg.cv_nfev)
-    base = float(cur["costs"].sum())
-    best = None
     fr_new = chosen["_fit"]
     C = fr_new.correlation
     pos = {n: i for i, n in enumerate(fr_new.free)}
     new_params = added[-1]["effect"].params
+    tries = []
     for a in added[:-1]:
         e = a["effect"]
         # only an effect whose estimates correlate with the new one's can have become redundant
@@ -429,12 +542,22 @@ def _prune(model: GreyBoxModel, data: ModelData, theta: np.ndarray, theta_start:
             r = max(abs(C[pos[p], pos[q]]) for p in e.params for q in new_params if p in pos and q in pos)
             if r < cfg.prune_correlation:
                 continue
+        tries.append(a)
+    if cfg.cv_method == "gauss_newton" and not tries:
+        return theta, free, None
+    theta = _reweighted(model, data, theta, free, sigma, cfg)
+    cur = cross_validate(model, data, theta, free, folds, sigma, cfg.cv_nfev, cfg.cv_method, cfg.fit_ftol)
+    base = float(cur["costs"].sum())
+    best = None
+    for a in tries:
+        e = a["effect"]
         th = theta.copy()
         idx = model.index(e.params)
         th[idx] = theta_start[idx]
         fr_free = [p for p in free if p not in e.params]
-        fr = fit(model, data, th, fr_free, sigma=sigma, max_nfev=cfg.max_nfev) if fr_free else fit(model, data, th, [])
-        cv = cross_validate(model, data, fr.theta, fr_free, folds, sigma, cfg.cv_nfev)
+        fr = (fit(model, data, th, fr_free, sigma=sigma, max_nfev=cfg.max_nfev, ftol=cfg.fit_ftol) if fr_free
+              else fit(model, data, th, []))
+        cv = cross_validate(model, data, fr.theta, fr_free, folds, sigma, cfg.cv_nfev, cfg.cv_method, cfg.fit_ftol)
         change = float(cv["costs"].sum()) / max(base, 1e-300) - 1.0
         if best is None or change < best[0]:
             best = (change, a, fr, fr_free)
@@ -445,6 +568,19 @@ def _prune(model: GreyBoxModel, data: ModelData, theta: np.ndarray, theta_start:
     rec = dict(a)
     rec["cost_change"] = change
     return fr.theta, fr_free, rec
+
+
+def _reweighted(model: GreyBoxModel, data: ModelData, theta: np.ndarray, free: Sequence[str], sigma: np.ndarray,
+                cfg: LoopConfig) -> np.ndarray:
+    """With ``cv_method="gauss_newton"``: ``theta`` refitted (warm, all the data) under the channel weights
+    ``sigma`` of a new iteration, so that it is the least-squares estimate the Gauss-Newton cross-validation
+    linearises about (the weights change after each fit, and with them the optimum of the free parameters:
+    a candidate fitted from an estimate made under the old weights would get the credit of the new ones).
+    Unchanged otherwise (the refit cross-validation re-converges each fold itself)."""
+    if cfg.cv_method != "gauss_newton" or not list(free):
+        return theta
+    return fit(model, data, theta, list(free), sigma=sigma, max_nfev=cfg.max_nfev, ftol=cfg.fit_ftol,
+               uncertainty=False).theta
 
 
 def _check_candidate(model: GreyBoxModel, cfg: LoopConfig, fr: FitResult, theta_ref: np.ndarray, c: Effect,
@@ -513,12 +649,15 @@ def run_loop(
     sigma0 = channel_sigma(residuals(model, data, theta), inseg)
     if free_names:
         _say(cfg, f"fitting the nominal free parameters {free_names}")
-        fr = fit(model, data, theta, free_names, sigma=sigma0, max_nfev=cfg.max_nfev)
+        fr = fit(model, data, theta, free_names, sigma=sigma0, max_nfev=cfg.max_nfev, ftol=cfg.fit_ftol)
         theta = fr.theta
     theta_nominal = theta.copy()
     free_nominal = list(free_names)
     ref_scale = _ref_scale(model, data, theta_start)
-    cv0 = cross_validate(model, data, theta_start, list(free_names), folds, sigma0, cfg.max_nfev)
+    if cfg.cv_method == "gauss_newton":  # folds linearised about the nominal fit (needs a fitted theta)
+        cv0 = cross_validate(model, data, theta, list(free_names), folds, sigma0, cfg.cv_nfev, cfg.cv_method)
+    else:
+        cv0 = cross_validate(model, data, theta_start, list(free_names), folds, sigma0, cfg.max_nfev)
     err_before = error_metrics(data.y_filtered, cv0["pred"], data.channels, inseg, ref_scale)
     res0 = residuals(model, data, theta)
     diag_before = analyze_residuals(res0, data.y_filtered, data.y_filtered - res0, data.channels, data.use_segments,
@@ -529,11 +668,17 @@ def run_loop(
     allowed = set(cfg.candidates) if cfg.candidates is not None else None
     first: dict[str, Any] = {}
     t_fit = time.perf_counter()
+    t_marks = []  # start of each iteration
     while len(added) < cfg.max_effects:
+        t_marks.append(time.perf_counter())
         it = len(iterations) + 1
         res = residuals(model, data, theta)
         sigma = channel_sigma(res, inseg)
-        cur = cross_validate(model, data, theta, free_names, folds, sigma, cfg.cv_nfev)
+        if cfg.cv_method == "gauss_newton" and free_names:  # the estimate under this iteration's weights
+            theta = _reweighted(model, data, theta, free_names, sigma, cfg)
+            res = residuals(model, data, theta)
+        cur = cross_validate(model, data, theta, free_names, folds, sigma, cfg.cv_nfev, cfg.cv_method,
+                             cfg.fit_ftol)
         rows = np.concatenate([np.arange(a, b, row_step(data)) for a, b in data.segments])
         rows = rows[data.use[rows]]
         cost_full = weighted_cost(res[rows], sigma)
@@ -555,8 +700,10 @@ def run_loop(
         table = []
         fits = []
         for c in top:
-            fr = fit(model, data, theta, free_names + list(c.params), sigma=sigma, max_nfev=cfg.max_nfev)
-            cv = cross_validate(model, data, fr.theta, free_names + list(c.params), folds, sigma, cfg.cv_nfev)
+            fr = fit(model, data, theta, free_names + list(c.params), sigma=sigma, max_nfev=cfg.max_nfev,
+                     ftol=cfg.fit_ftol)
+            cv = cross_validate(model, data, fr.theta, free_names + list(c.params), folds, sigma, cfg.cv_nfev,
+                                cfg.cv_method, cfg.fit_ftol)
             fits.append((c, fr, cv))
         # one effective sample count for the whole iteration (median over the candidates' fitted residuals),
         # so the information criterion compares candidates on their cost and parameter count only
@@ -621,16 +768,17 @@ def run_loop(
                 iterations[-1]["removed"] = {k: v for k, v in removed.items() if k != "effect"}
                 _say(cfg, f"iteration {it}: removed {removed['key']} (no longer needed: held-out cost "
                           f"{100 * removed['cost_change']:+.2f} % without it)")
+    t_marks.append(time.perf_counter())
     search_rec = None
     if cfg.search and first:
         theta, free_names, added, search_rec = _search(model, data, theta_nominal, free_nominal, theta, free_names,
                                                        added, folds, first, cfg, n_files, allowed)
     t_loop = time.perf_counter()
     sigma = channel_sigma(residuals(model, data, theta), inseg)
-    final = (fit(model, data, theta, free_names, sigma=sigma, max_nfev=cfg.max_nfev) if free_names
-             else fit(model, data, theta, []))
+    final = (fit(model, data, theta, free_names, sigma=sigma, max_nfev=cfg.max_nfev, ftol=cfg.fit_ftol)
+             if free_names else fit(model, data, theta, []))
     theta = final.theta
-    cv1 = cross_validate(model, data, theta, free_names, folds, sigma, cfg.max_nfev)
+    cv1 = cross_validate(model, data, theta, free_names, folds, sigma, cfg.max_nfev, cfg.cv_method, cfg.fit_ftol)
     err_after = error_metrics(data.y_filtered, cv1["pred"], data.channels, inseg, ref_scale)
     res1 = residuals(model, data, theta)
     diag_after = analyze_residuals(res1, data.y_filtered, data.y_filtered - res1, data.channels, data.use_segments,
@@ -642,7 +790,9 @@ def run_loop(
     t_end = time.perf_counter()
     return LoopResult(model, data, theta_start, theta, free_names, added, iterations, final, err_before, err_after,
                       diag_before, diag_after, unexpl, cv0["pred"], cv1["pred"], list(folds), fold_kind, sigma,
-                      {"total": t_end - t_start, "selection": t_loop - t_fit, "final": t_end - t_loop}, cfg,
+                      {"total": t_end - t_start, "nominal": t_fit - t_start, "selection": t_loop - t_fit,
+                       **{f"iteration_{k + 1}": b - a for k, (a, b) in enumerate(zip(t_marks, t_marks[1:]))},
+                       "final": t_end - t_loop}, cfg,
                       nuis_rec, search_rec)
 
 
@@ -793,8 +943,9 @@ def _search(model: GreyBoxModel, data: ModelData, theta0: np.ndarray, free0: lis
             start = np.array(theta0, dtype=float)
             idx = model.index(ps)
             start[idx] = th_guess[idx]
-            fr = fit(model, data, start, list(free0) + ps, sigma=sigma, max_nfev=cfg.max_nfev)
-            cv = cross_validate(model, data, fr.theta, list(free0) + ps, folds, sigma, cfg.cv_nfev)
+            fr = fit(model, data, start, list(free0) + ps, sigma=sigma, max_nfev=cfg.max_nfev, ftol=cfg.fit_ftol)
+            cv = cross_validate(model, data, fr.theta, list(free0) + ps, folds, sigma, cfg.cv_nfev, cfg.cv_method,
+                                cfg.fit_ftol)
             memo[S] = (fr, cv)
         J_cv = float(cv["costs"].sum())
         score = n_eff * math.log(max(J_cv, 1e-300) / max(cv_empty, 1e-300)) + len(ps) * math.log(n_eff)

@@ -172,13 +172,19 @@ class MarineSimModel(MarineModel):
         super().__init__(vehicle, params)
         self.nominal_free = list(self.STRUCTURAL[self.vehicle])
         self._sim: dict[tuple[int, int, float], Any] = {}
+        self._warmed: set[tuple[int, int]] = set()  # (id of a compiled function, chunk size) already run
         self._chunk_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._last: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-        self._last_jac: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self._last_jac: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # data -> {theta bytes: {i: column}}
 
     #: loop settings the CLI uses for the marine vehicles (each least-squares iteration costs one simulation
-    #: per free parameter; the fits start warm from the current estimate)
-    LOOP_SETTINGS: dict[str, Any] = {"max_nfev": 15, "cv_nfev": 4, "screen_top": 3}
+    #: per free parameter; the fits start warm from the current estimate and stop at a relative cost change of
+    #: 1e-4, far below what any selection test resolves; a cross-validation fold is one Gauss-Newton step
+    #: from the fit, which costs one simulation instead of a refit: :func:`sixdof.identify.loop.cross_validate`).
+    #: Calibration on two 300 s logs: about 630 simulations of 120 windows (3300 with refitted folds and
+    #: ``fit_ftol`` 1e-8)
+    LOOP_SETTINGS: dict[str, Any] = {"max_nfev": 15, "cv_nfev": 4, "screen_top": 3, "cv_method": "gauss_newton",
+                                     "fit_ftol": 1e-4}
 
     #: windows are simulated in batches of this many (the last one padded to 1/8, 1/4, 1/2 or all of it), so
     #: logs of any length share a few compiled functions
@@ -274,19 +280,54 @@ class MarineSimModel(MarineModel):
             self._chunk_cache[data] = cache
         return self._sim[key], cache[1]
 
+    #: simulations run on this many threads (one compiled chunk each at a time; None: the CPU count, at most 8).
+    #: Measured on the 2-core machine: 12 simulations of 120 windows took 36-42 ms each on 2 threads against
+    #: 50-59 ms one after the other and 54-68 ms all dispatched at once (JAX's asynchronous dispatch queues them
+    #: but did not run them side by side)
+    SIM_THREADS: int | None = None
+    _pool: Any = None
 
-    def _simulate(self, thetas: Sequence[np.ndarray], data: ModelData) -> list[np.ndarray]:
-        """Predictions (N, C) for several parameter vectors: every chunk of every vector is dispatched before
-        any result is awaited, so XLA runs them concurrently on the CPU cores."""
+    @classmethod
+    def _executor(cls) -> Any:
+        import os
+        from concurrent.futures import ThreadPoolExecutor
+
+        n = cls.SIM_THREADS or min(8, os.cpu_count() or 1)
+        key = (n, os.getpid())  # a forked child gets a pool of its own (the parent's threads are not in it)
+        if MarineSimModel._pool is None or MarineSimModel._pool[0] != key:
+            MarineSimModel._pool = (key, ThreadPoolExecutor(n, thread_name_prefix="marine-sim"))
+        return MarineSimModel._pool[1]
+
+    def _simulate(self, thetas: Sequence[np.ndarray], data: ModelData, strict: bool = True) -> list[Any]:
+        """Predictions (N, C) for several parameter vectors, every (vector, chunk) simulation a task of a
+        thread pool (:attr:`SIM_THREADS`; XLA releases the GIL, so they run side by side on the CPU cores). A
+        diverged simulation raises FloatingPointError (``strict``) or gives None."""
         import jax.numpy as jnp
 
         f, chunks = self._chunks(data)
-        pending = [[f(jnp.asarray(th), X0, Uw, Up) for X0, Uw, Up, _ in chunks] for th in thetas]
-        out = []
-        for outs in pending:
-            y = np.concatenate([np.asarray(o)[:c[3]] for o, c in zip(outs, chunks)])
+
+        def run(job: tuple[int, int]) -> np.ndarray:
+            k, c = job
+            X0, Uw, Up, n = chunks[c]
+            return np.asarray(f(jnp.asarray(thetas[k]), X0, Uw, Up))[:n]
+
+        jobs = [(k, c) for k in range(len(thetas)) for c in range(len(chunks))]
+        done: dict[tuple[int, int], np.ndarray] = {}
+        for c, (X0, *_rest) in enumerate(chunks):  # a chunk size not yet compiled: compile it once, here
+            if (id(f), X0.shape[0]) not in self._warmed and jobs:
+                done[(0, c)] = run((0, c))
+                self._warmed.add((id(f), X0.shape[0]))
+        todo = [j for j in jobs if j not in done]
+        for j, y in zip(todo, self._executor().map(run, todo) if len(todo) > 1 else map(run, todo)):
+            done[j] = y
+        res = [done[j] for j in jobs]
+        out: list[Any] = []
+        for k in range(len(thetas)):
+            y = np.concatenate(res[k * len(chunks):(k + 1) * len(chunks)])
             if not np.all(np.isfinite(y)):
-                raise FloatingPointError("the marine simulation diverged for these parameters")
+                if strict:
+                    raise FloatingPointError("the marine simulation diverged for these parameters")
+                y = None
             out.append(y)
         return out
 
@@ -302,22 +343,43 @@ class MarineSimModel(MarineModel):
     def predict_filtered(self, theta: np.ndarray, data: ModelData) -> np.ndarray:
         return self.predict(theta, data)  # outputs are states: nothing is differentiated or filtered
 
+    def predict_filtered_many(self, thetas: Sequence[np.ndarray], data: ModelData) -> list[np.ndarray | None]:
+        """:meth:`predict_filtered` of several parameter vectors, simulated concurrently; None for a diverged
+        one (the loop's Gauss-Newton cross-validation evaluates its fold steps with it)."""
+        return self._simulate([np.asarray(th, dtype=float) for th in thetas], data, strict=False)
+
+    #: parameter vectors whose Jacobian columns are kept (per data set): the loop asks again for columns at a
+    #: fit's estimate (its cross-validation, the next iteration's score test with more columns)
+    JACOBIAN_CACHE = 6
+
     def jacobian(self, theta: np.ndarray, data: ModelData, names: Sequence[str]) -> np.ndarray:
         """d(prediction)/d(theta[names]) (N, C, p) by forward differences: one simulation per column (all
         dispatched at once), the base one reused from the last :meth:`predict`. On the CPU this is cheaper
         than forward-mode AD through the simulation (a JVP batch of 8 tangents cost ~9.5 simulations,
-        measured on 120 windows of 5 s)."""
-        idx = self.index(names)
-        key = (np.asarray(theta, dtype=float).tobytes(), tuple(names))
-        hit = self._last_jac.get(data)
-        if hit is not None and hit[0] == key:  # e.g. every cross-validation fold starts from the same theta
-            return hit[1].copy()
-        base = self.predict(theta, data)
-        if len(idx) == 0:
-            return np.zeros(base.shape + (0,))
-        steps = self.difference_steps(theta, idx)
-        ths, hs = [th for th, _ in steps], [h for _, h in steps]
-        ys = self._simulate(ths, data)
-        J = np.stack([(y - base) / h for y, h in zip(ys, hs)], axis=-1)
-        self._last_jac[data] = (key, J)
-        return J.copy()
+        measured on 120 windows of 5 s). Columns are cached per parameter vector (the last
+        :attr:`JACOBIAN_CACHE` vectors): a column depends only on theta and its own parameter, so a repeated
+        request (e.g. a cross-validation at a fit's estimate, whose last step computed them) or a request with
+        more columns (the score test) simulates only the missing ones."""
+        th = np.asarray(theta, dtype=float)
+        idx = [int(i) for i in self.index(names)]
+        key = th.tobytes()
+        store = self._last_jac.get(data)
+        if store is None:
+            store = {}
+            self._last_jac[data] = store
+        cols = store.pop(key, None)
+        if cols is None:
+            cols = {}
+        store[key] = cols  # most recently used last
+        while len(store) > self.JACOBIAN_CACHE:
+            store.pop(next(iter(store)))
+        missing = [i for i in dict.fromkeys(idx) if i not in cols]
+        if missing:
+            base = self.predict(th, data)
+            steps = self.difference_steps(th, missing)
+            ys = self._simulate([t for t, _ in steps], data)
+            for i, y, (_, h) in zip(missing, ys, steps):
+                cols[i] = (y - base) / h
+        if not idx:
+            return np.zeros(self.predict(th, data).shape + (0,))
+        return np.stack([cols[i] for i in idx], axis=-1)

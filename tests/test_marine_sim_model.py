@@ -110,3 +110,59 @@ def test_loop_finds_a_thruster_loss_on_the_rov():
     assert res.effect_keys and res.effect_keys[0] == "thruster_loss@3", res.effect_keys
     k = res.theta[res.model.index(["thrust_factor_3"])[0]]
     assert abs(k - 0.7) < 0.05
+
+
+def _noisy_run(effects, seed=3):
+    """A REMUS run with the given effects, measured with DVL / gyro / depth noise."""
+    X, U, dt = _auv_run(effects, n=1500)
+    rng = np.random.default_rng(seed)
+    Xn = X.copy()
+    Xn[:, 7:13] += 0.005 * rng.standard_normal((len(X), 6))  # m/s, rad/s
+    Xn[:, 2] += 0.02 * rng.standard_normal(len(X))  # m
+    return marine_sim_data(Xn, U, dt, "auv", window=3.0)
+
+
+def test_gauss_newton_cross_validation_matches_refitting_each_fold():
+    # the loop's cheap cross-validation (one Gauss-Newton step per fold from the full-data fit) against
+    # refitting every fold to convergence: same fold estimates (the step is exact to second order in the small
+    # fold-to-full difference) and the same held-out costs
+    from sixdof.identify.fit import channel_sigma, fit, residuals
+    from sixdof.identify.loop import cross_validate, make_folds
+
+    d = _noisy_run({"buoyancy_offset": 4.0, "fin_effectiveness": np.array([0.8, 1.0])})
+    m = MarineSimModel("auv")
+    free = ["buoyancy_offset", "fin_effectiveness_rudder", "damping_linear_scale"]
+    sig = channel_sigma(residuals(m, d, m.neutral()), d.use)
+    fr = fit(m, d, m.neutral(), free, sigma=sig, max_nfev=30, ftol=1e-12, xtol=1e-12)
+    assert abs(fr.values["buoyancy_offset"] - 4.0) < 0.5 and abs(fr.values["fin_effectiveness_rudder"] - 0.8) < 0.05
+    folds, _ = make_folds(d, 4)
+    gn = cross_validate(m, d, fr.theta, free, folds, sig, method="gauss_newton")
+    rf = cross_validate(m, d, fr.theta, free, folds, sig, max_nfev=30, method="refit", ftol=1e-12)
+    idx = m.index(free)
+    dev_rf = np.array([(t - fr.theta)[idx] for t in rf["thetas"]])  # how far the folds move from the full fit
+    dev_gn = np.array([(t - fr.theta)[idx] for t in gn["thetas"]])
+    assert np.all(np.abs(dev_rf).max(axis=0) > 0)
+    assert np.all(np.abs(dev_gn - dev_rf) <= 0.1 * np.abs(dev_rf).max(axis=0)), (dev_gn, dev_rf)
+    np.testing.assert_allclose(gn["costs"], rf["costs"], rtol=1e-3)
+    with pytest.raises(ValueError, match="cross-validation method"):
+        cross_validate(m, d, fr.theta, free, folds, sig, method="newton")
+
+
+def test_jacobian_columns_are_reused_exactly():
+    # a column depends on theta and its own parameter only: a request with more columns simulates only the
+    # missing ones, and every column equals a fresh computation
+    X, U, dt = _auv_run(n=600)
+    d = marine_sim_data(X, U, dt, "auv", window=3.0)
+    m = MarineSimModel("auv")
+    th = m.theta_from({"buoyancy_offset": 1.0})
+    J1 = m.jacobian(th, d, ["buoyancy_offset", "sensor_delay"])
+    calls = []
+    sim = m._simulate
+    m._simulate = lambda ths, data, **kw: calls.append(len(ths)) or sim(ths, data, **kw)
+    J2 = m.jacobian(th, d, ["sensor_delay", "current_n", "buoyancy_offset"])
+    assert calls == [1]  # current_n only
+    m._last_jac.clear()
+    m._last.clear()
+    fresh = m.jacobian(th, d, ["sensor_delay", "current_n", "buoyancy_offset"])
+    assert calls == [1, 1, 3]  # base prediction and all three columns again
+    assert np.array_equal(J2, fresh) and np.array_equal(J2[..., [2, 0]], J1)
