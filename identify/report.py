@@ -275,8 +275,8 @@ def _marine_finding(e: dict[str, Any], ref: str, conf: str) -> str | None:
     return None
 
 
-def _finding(e: dict[str, Any], role: str) -> str:
-    ref = "the baseline flights" if role == "diagnosis" else "nominal"
+def _finding(e: dict[str, Any], role: str, marine_vehicle: bool = False) -> str:
+    ref = ("the baseline logs" if marine_vehicle else "the baseline flights") if role == "diagnosis" else "nominal"
     conf = _confidence_text(e.get("confidence"))
     marine = _marine_finding(e, "the baseline logs" if role == "diagnosis" else "the nominal model", conf)
     if marine is not None:
@@ -314,6 +314,7 @@ def verdict(rep: dict[str, Any], near_tie: float = 0.8, small: float = 0.05) -> 
     the greedy selection and the set search, nuisance shifts below the acceptance, and for no finding the
     best rejected candidate with its reasons."""
     role = rep.get("role", "diagnosis")
+    marine_vehicle = rep.get("vehicle") in ("auv", "rov")
     caveats: list[str] = []
     gate = rep.get("gate")
     if gate and not gate.get("passed", True):
@@ -322,7 +323,7 @@ def verdict(rep: dict[str, Any], near_tie: float = 0.8, small: float = 0.05) -> 
     found = [e for e in rep.get("effects", []) if not e.get("at_bound")]
     parts = []
     for k, e in enumerate(found):
-        s = _finding(e, role)
+        s = _finding(e, role, marine_vehicle)
         alts = [a for a in e.get("alternatives", [])
                 if a.get("improvement", 0.0) >= near_tie * e["improvement"]["heldout_relative"] > 0]
         if alts:
@@ -347,7 +348,8 @@ def verdict(rep: dict[str, Any], near_tie: float = 0.8, small: float = 0.05) -> 
         sentence = "; ".join(p if k == 0 else "also " + p for k, p in enumerate(parts)) + "."
         sentence = sentence[0].upper() + sentence[1:]
     else:
-        what = "the baseline flights" if role == "diagnosis" else "the nominal model"
+        what = (("the baseline logs" if marine_vehicle else "the baseline flights") if role == "diagnosis"
+                else "the nominal model")
         n = int((rep.get("pooled") or {}).get("n_flights") or 1)
         sentence = f"No effect found: {'these flights are' if n > 1 else 'this log is'} consistent with {what}."
         br = rep.get("best_rejected_candidate")

@@ -186,3 +186,13 @@ def test_crazyflie_state_estimate_jump_is_cut():
     d1 = crazyflie_data(j)
     assert d1.meta["estimator_health"]["jumps"] >= 2 and len(d1.segments) > len(d0.segments)
     assert not np.any((d1.t > tm + 0.05) & (d1.t < tm + 0.95))
+
+
+def test_marine_verdicts_speak_of_logs_not_flights():
+    from sixdof.identify.report import verdict
+
+    com = {"key": "cg_offset", "offset_m": [0.001, 0.0], "offset_frame": "FRD", "parameters": [],
+           "improvement": {"heldout_relative": 0.3}}
+    for vehicle, word in (("auv", "baseline logs"), ("rov", "baseline logs"), ("crazyflie", "baseline flights")):
+        assert word in verdict({"role": "diagnosis", "vehicle": vehicle, "effects": []})["sentence"]
+        assert word in verdict({"role": "diagnosis", "vehicle": vehicle, "effects": [com]})["sentence"]
