@@ -56,7 +56,7 @@ import sixdof  # noqa: F401  (registers the env ids)
 from sixdof.baselines.scenarios import ENV_METRICS, Scenario, scenario_suite
 
 __all__ = ["METRICS", "POLICIES_DIR", "EpisodeData", "run_episodes", "episode_metrics", "evaluate",
-           "default_policies", "write_tables", "plot_curves", "check_policy", "main"]
+           "default_policies", "write_csv", "write_tables", "plot_curves", "check_policy", "main"]
 
 POLICIES_DIR = Path(__file__).resolve().parent / "policies"
 #: env kwargs that change only what the policy observes (not the dynamics or any random draw): a policy trained
@@ -386,6 +386,18 @@ def _fmt(mean: float, std: float, key: str) -> str:
     return f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
+def write_csv(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> Path:
+    """Write dict rows as CSV (columns: every key, in first-seen order; missing cells empty)."""
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    return Path(path)
+
+
 def write_tables(summary: Sequence[Mapping[str, Any]], episodes: Sequence[Mapping[str, Any]], out: str | Path,
                  settings: Mapping[str, Any] | None = None) -> list[Path]:
     """Write ``results.md``, ``results.csv`` and ``episodes.csv`` to ``out``; returns their paths."""
@@ -393,16 +405,7 @@ def write_tables(summary: Sequence[Mapping[str, Any]], episodes: Sequence[Mappin
     out.mkdir(parents=True, exist_ok=True)
     files = []
     for name, rows in (("results.csv", summary), ("episodes.csv", episodes)):
-        path = out / name
-        keys: list[str] = []
-        for r in rows:
-            keys += [k for k in r if k not in keys]
-        with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=keys)
-            w.writeheader()
-            for r in rows:
-                w.writerow(r)
-        files.append(path)
+        files.append(write_csv(out / name, rows))
     lines = ["# sixdof benchmark: PID vs learned policies", ""]
     if settings:
         lines += ["Settings: " + ", ".join(f"{k} = {v if not isinstance(v, float) else round(v, 1)}"

@@ -46,7 +46,6 @@ line on stderr and exit status 2, before Ray starts; a failed trial is a row wit
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import itertools
 import json
@@ -254,7 +253,9 @@ def run_sweep(spec: dict[str, Any], address: str | None = None, num_cpus: int | 
     for p in points:
         p["best"] = p is best
     md = _markdown(spec, trials, points, pid, best, time.perf_counter() - t0)
-    files = [_write_csv(out / "sweep.csv", trials), _write_csv(out / "sweep_points.csv", points), out / "sweep.md"]
+    from sixdof.baselines.evaluate import write_csv
+
+    files = [write_csv(out / "sweep.csv", trials), write_csv(out / "sweep_points.csv", points), out / "sweep.md"]
     (out / "sweep.md").write_text(md)
     return SweepResult(out, trials, points, pid, best, md, files, sum(t["status"] != "ok" for t in trials))
 
@@ -313,17 +314,6 @@ def _point_rows(spec: Mapping[str, Any], trials: Sequence[Mapping[str, Any]],
         row["score"] = float(np.mean(ratios)) if ratios and all(math.isfinite(r) for r in ratios) else math.nan
         rows.append(row)
     return rows
-
-
-def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
-    keys: list[str] = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    return path
 
 
 def _cell(rmse: float, ratio: float, success: float, std: float | None = None) -> str:
