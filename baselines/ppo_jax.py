@@ -27,17 +27,15 @@ is recorded next to the PID's on the same episodes. The run directory gets ``cur
 steps, wall seconds, mean reward, eval RMSE, PID RMSE), ``curve.png``, ``policy.zip`` (final) and
 ``best_policy.zip`` (lowest eval RMSE): zips with ``sixdof_meta.json`` (algo ``ppo-jax``, the observation
 statistics, the net) and ``actor.npz``; :func:`sixdof.baselines.train.load_policy` loads them into a
-numpy :class:`MLPPolicy` (no JAX needed to act).
+numpy :class:`~sixdof.baselines.mlp_policy.MLPPolicy` (no JAX needed to act).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 import math
 import time
-import zipfile
 from pathlib import Path
 from typing import Any, Mapping, NamedTuple, cast
 
@@ -46,8 +44,8 @@ import numpy as np
 __all__ = ["PPOJaxConfig", "MLPPolicy", "train_ppo_jax", "save_mlp_policy", "load_mlp_policy", "config_keys",
            "make_config", "gae_advantages"]
 
-META_NAME = "sixdof_meta.json"
-ACTOR_NAME = "actor.npz"
+from sixdof.baselines.mlp_policy import MLPPolicy, ObsStats, load_mlp_policy, save_mlp_policy
+from sixdof.baselines.mlp_policy import _mlp, _normalize  # noqa: F401  (shared with the trainer)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,7 +119,7 @@ def make_config(hp: Mapping[str, Any]) -> PPOJaxConfig:
 
 
 # --------------------------------------------------------------------------------------------------
-# Networks (plain pytrees) and the numpy policy
+# Network initialisation (the layers are plain pytrees; the forward pass is in mlp_policy)
 # --------------------------------------------------------------------------------------------------
 
 
@@ -136,81 +134,6 @@ def _mlp_init(key: Any, sizes: list[int], last_scale: float) -> list[dict[str, A
         w = jax.nn.initializers.orthogonal(scale)(keys[i], (m, n), jnp.float32)
         layers.append({"w": w, "b": jnp.zeros(n, jnp.float32)})
     return layers
-
-
-def _mlp(layers: list[dict[str, Any]], x: Any, xp: Any) -> Any:
-    for layer in layers[:-1]:
-        x = xp.tanh(x @ layer["w"] + layer["b"])
-    return x @ layers[-1]["w"] + layers[-1]["b"]
-
-
-class ObsStats(NamedTuple):
-    mean: Any
-    var: Any
-    count: Any
-
-
-def _normalize(obs: Any, stats: ObsStats, clip: float, xp: Any) -> Any:
-    return xp.clip((obs - stats.mean) / xp.sqrt(stats.var + 1e-8), -clip, clip)
-
-
-class MLPPolicy:
-    """A policy trained by :func:`train_ppo_jax`, acting in numpy: ``reset()``, ``act(obs)`` (batched or single).
-
-    The observation is normalised with the training statistics, the actor MLP (tanh hidden layers) gives
-    the mean action, clipped to [-1, 1] (deterministic).
-    """
-
-    def __init__(self, layers: list[dict[str, np.ndarray]], mean: np.ndarray, var: np.ndarray, clip: float,
-                 meta: Mapping[str, Any] | None = None, name: str | None = None):
-        self.layers = [{k: np.asarray(v, dtype=np.float64) for k, v in layer.items()} for layer in layers]
-        self.stats = ObsStats(np.asarray(mean, np.float64), np.asarray(var, np.float64), 0)
-        self.clip = float(clip)
-        self.meta = dict(meta or {})
-        self.name = name or "PPO-JAX"
-        self.residual_scale = 0.0
-
-    @property
-    def env_id(self) -> str | None:
-        return self.meta.get("env_id")
-
-    @property
-    def observation_shape(self) -> tuple[int, ...]:
-        return (int(self.layers[0]["w"].shape[0]),)
-
-    def reset(self) -> None:
-        """No state to reset (the MLP is memoryless)."""
-
-    def act(self, obs: Any) -> np.ndarray:
-        x = _normalize(np.asarray(obs, dtype=np.float64), self.stats, self.clip, np)
-        return np.clip(_mlp(self.layers, x, np), -1.0, 1.0)
-
-
-def save_mlp_policy(path: str | Path, layers: Any, stats: ObsStats, clip: float, meta: Mapping[str, Any]) -> Path:
-    """Write a policy zip: ``sixdof_meta.json`` (with the observation statistics) and ``actor.npz``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    arrays: dict[str, Any] = {f"{i}_{k}": np.asarray(v, dtype=np.float32)
-                              for i, layer in enumerate(layers) for k, v in layer.items()}
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    full = dict(meta, algo="ppo-jax", n_layers=len(layers),
-                obs_normalization={"mean": np.asarray(stats.mean, np.float64).tolist(),
-                                   "var": np.asarray(stats.var, np.float64).tolist(), "clip_obs": float(clip)})
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-        archive.writestr(META_NAME, json.dumps(full, indent=1))
-        archive.writestr(ACTOR_NAME, buf.getvalue())
-    return path
-
-
-def load_mlp_policy(path: str | Path) -> MLPPolicy:
-    """Load a zip written by :func:`save_mlp_policy`."""
-    with zipfile.ZipFile(path) as archive:
-        meta = json.loads(archive.read(META_NAME))
-        data = np.load(io.BytesIO(archive.read(ACTOR_NAME)))
-        layers = [{"w": data[f"{i}_w"], "b": data[f"{i}_b"]} for i in range(int(meta["n_layers"]))]
-    norm = meta["obs_normalization"]
-    return MLPPolicy(layers, np.asarray(norm["mean"]), np.asarray(norm["var"]), norm["clip_obs"], meta)
 
 
 # --------------------------------------------------------------------------------------------------

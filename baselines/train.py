@@ -544,7 +544,7 @@ def load_policy(path: str | Path, device: str = "cpu") -> LearnedPolicy:
         data = json.loads(archive.read("data")) if "data" in archive.namelist() else {}
     algo = meta.get("algo")
     if algo == "ppo-jax":
-        from sixdof.baselines.ppo_jax import load_mlp_policy
+        from sixdof.baselines.mlp_policy import load_mlp_policy
 
         return load_mlp_policy(path)  # type: ignore[return-value]  # same agent interface (reset, act, meta)
     if algo is None:  # guess from the policy class stored by SB3
