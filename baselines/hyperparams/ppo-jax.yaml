@@ -55,3 +55,19 @@ AUVDepth-v0:
     current_speed: 1.0
     sensor_noise_scale: 2.0
     randomize: {vehicle.volume: 0.01, actuator.gain: 0.3}
+AUVHeading-v0:
+  # measured once (seed 0, 10 M steps, 223 s): best greedy RMSE 0.360 rad against the PID's 0.359 on the same
+  # 16 episodes, a tie; not committed as a policy
+  n_timesteps: 10000000
+  num_envs: 1024
+  num_steps: 64
+  update_epochs: 4
+  num_minibatches: 16
+  learning_rate: 3.0e-4
+  gamma: 0.995  # 10 Hz control, heading changes take 10-20 s
+  gae_lambda: 0.95
+  clip_eps: 0.2
+  hidden: [64, 64]
+  log_std_init: -0.5
+  reward_scale: 0.1
+  eval_every: 10
