@@ -56,7 +56,7 @@ AUVDepth-v0:
     sensor_noise_scale: 2.0
     randomize: {vehicle.volume: 0.01, actuator.gain: 0.3}
 AUVHeading-v0:
-  # measured once (seed 0, 10 M steps, 223 s): best greedy RMSE 0.360 rad against the PID's 0.359 on the same
+  # measured once (seed 0, 10 M steps, 195 s): best greedy RMSE 0.360 rad against the PID's 0.359 on the same
   # 16 episodes, a tie; not committed as a policy
   n_timesteps: 10000000
   num_envs: 1024
