@@ -71,3 +71,19 @@ AUVHeading-v0:
   log_std_init: -0.5
   reward_scale: 0.1
   eval_every: 10
+QuadTrack-v0:
+  n_timesteps: 16000000
+  num_envs: 2048
+  num_steps: 32
+  update_epochs: 4
+  num_minibatches: 32
+  learning_rate: 3.0e-4
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_eps: 0.2
+  hidden: [64, 64]
+  log_std_init: -0.5
+  action_bias: -0.11  # hover: a_i = 2 (w_hover / w_max)^2 - 1
+  reward_scale: 0.1
+  train_episode_steps: 100  # as QuadHover: 1 s training episodes, bootstrapped at the cut
+  eval_every: 10
