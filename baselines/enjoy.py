@@ -53,10 +53,9 @@ def enjoy(env_id: str, policy: Any, out: str | Path, seed: int = 0, steps: int |
 
     import sixdof  # noqa: F401  (registers the ids)
 
-    from sixdof.baselines.evaluate import OBSERVATION_KWARGS
+    from sixdof.baselines.evaluate import policy_observation_kwargs
 
-    obs_kw = {k: v for k, v in (getattr(policy, "meta", {}).get("env_kwargs") or {}).items() if k in OBSERVATION_KWARGS}
-    env = gym.make(env_id, render_mode="rgb_array", **{**obs_kw, **dict(env_kwargs or {})})
+    env = gym.make(env_id, render_mode="rgb_array", **{**policy_observation_kwargs(policy), **dict(env_kwargs or {})})
     try:
         if isinstance(policy, str) and policy.lower() == "pid":
             from sixdof.baselines.agent import make_pid

@@ -56,12 +56,23 @@ import sixdof  # noqa: F401  (registers the env ids)
 from sixdof.baselines.scenarios import ENV_METRICS, Scenario, scenario_suite
 
 __all__ = ["METRICS", "POLICIES_DIR", "EpisodeData", "run_episodes", "episode_metrics", "evaluate",
-           "default_policies", "write_csv", "write_tables", "plot_curves", "check_policy", "main"]
+           "default_policies", "observation_kwargs", "policy_observation_kwargs", "write_csv", "write_tables",
+           "plot_curves", "check_policy", "main"]
 
 POLICIES_DIR = Path(__file__).resolve().parent / "policies"
 #: env kwargs that change only what the policy observes (not the dynamics or any random draw): a policy trained
 #: with them is evaluated on an env made with them, on the same seeded episodes as the other agents
 OBSERVATION_KWARGS = ("observe_rotors",)
+
+
+def observation_kwargs(env_kwargs: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The observation-only entries (:data:`OBSERVATION_KWARGS`) of a policy's training env kwargs."""
+    return {k: v for k, v in (env_kwargs or {}).items() if k in OBSERVATION_KWARGS}
+
+
+def policy_observation_kwargs(agent: Any) -> dict[str, Any]:
+    """:func:`observation_kwargs` of an agent's ``meta["env_kwargs"]`` (empty for the PID)."""
+    return observation_kwargs((getattr(agent, "meta", None) or {}).get("env_kwargs"))
 #: (column, header, unit) of the summary tables, in order
 METRICS: tuple[tuple[str, str, str], ...] = (
     ("success", "success", ""),
@@ -310,7 +321,7 @@ def evaluate(
             pol = _load_learned(p)
             if pol.env_id not in (None, env_id):
                 warnings.warn(f"{p} was trained on {pol.env_id}, evaluated on {env_id}", stacklevel=2)
-            obs_kw = {k: v for k, v in (pol.meta.get("env_kwargs") or {}).items() if k in OBSERVATION_KWARGS}
+            obs_kw = policy_observation_kwargs(pol)
             obs_env = gym.make(env_id, **{**dict(env_kwargs or {}), **obs_kw}) if obs_kw else nominal_env
             want = cast(tuple[int, ...], obs_env.observation_space.shape)  # a Box: never None
             if obs_env is not nominal_env:
@@ -320,9 +331,6 @@ def evaluate(
                 raise ValueError(f"{p}: policy observation shape {have} != {env_id}'s {want}")
             agents.append(pol)
         nominal_env.close()
-        for a in agents:  # observation-only env kwargs a policy was trained with (the dynamics stay the same)
-            a.obs_kwargs = {k: v for k, v in (getattr(a, "meta", {}).get("env_kwargs") or {}).items()
-                            if k in OBSERVATION_KWARGS}
         names = [getattr(a, "name", type(a).__name__) for a in agents]
         # make repeated names unique: "<algo> s<training seed>", else "<algo>#k" (unique names stay)
         for k, a in enumerate(agents):
@@ -338,7 +346,8 @@ def evaluate(
         for sc in suite:
             sc_curves = {}
             for agent in agents:
-                kw = {**dict(env_kwargs or {}), **dict(sc.env_kwargs), **getattr(agent, "obs_kwargs", {})}
+                # a policy's observation-only training kwargs: same dynamics and draws, its own observation
+                kw = {**dict(env_kwargs or {}), **dict(sc.env_kwargs), **policy_observation_kwargs(agent)}
                 key = json.dumps(kw, sort_keys=True, default=repr)
                 if key not in venvs:
                     venv = gym.make_vec(env_id, num_envs=int(episodes), max_episode_steps=n_steps, **kw)
@@ -581,8 +590,7 @@ def check_policy(path: str | Path, env_id: str | None = None) -> Any:
     except (zipfile.BadZipFile, KeyError, ValueError, OSError, json.JSONDecodeError) as exc:
         raise CLIError(f"--policy {path}: not a policy zip written by sixdof.baselines.train ({exc})") from None
     if env_id is not None:
-        obs_kw = {k: v for k, v in (pol.meta.get("env_kwargs") or {}).items() if k in OBSERVATION_KWARGS}
-        env = gym.make(env_id, backend="numpy", **obs_kw)
+        env = gym.make(env_id, backend="numpy", **policy_observation_kwargs(pol))
         want = tuple(cast(tuple[int, ...], env.observation_space.shape))  # a Box: never None
         env.close()
         have = tuple(pol.observation_shape)

@@ -42,7 +42,7 @@ from typing import Any, Mapping, NamedTuple, cast
 import numpy as np
 
 __all__ = ["PPOJaxConfig", "MLPPolicy", "train_ppo_jax", "save_mlp_policy", "load_mlp_policy", "config_keys",
-           "make_config", "gae_advantages"]
+           "make_config", "gae_advantages", "plot_curves"]
 
 from sixdof.baselines.mlp_policy import MLPPolicy, ObsStats, load_mlp_policy, save_mlp_policy
 from sixdof.baselines.mlp_policy import _mlp, _normalize  # noqa: F401  (shared with the trainer)
@@ -305,25 +305,31 @@ def _pid_rmse(env_id: str, n: int, seed: int, steps: int, env_kwargs: Mapping[st
     return float(np.mean([episode_metrics(data, i, env_id, steps)["rmse"] for i in range(n)]))
 
 
-def _plot_curve(rows: list[dict[str, float]], path: Path, title: str) -> None:
+def plot_curves(curves: Mapping[str, list[dict[str, float]]], path: str | Path, title: str) -> None:
+    """Greedy eval RMSE over env steps and over wall seconds, one line per run (label -> ``curve.csv`` rows),
+    with the PID as a dashed line; log y axis."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    ev = [r for r in rows if np.isfinite(r["eval_rmse"])]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for ax, key, label in ((axes[0], "env_steps", "env steps"), (axes[1], "wall_s", "wall time [s]")):
-        ax.plot([r[key] for r in ev], [r["eval_rmse"] for r in ev], "o-", ms=3, label="PPO-JAX (greedy)")
-        if ev:
-            ax.axhline(ev[0]["pid_rmse"], color="k", ls="--", label="tuned PID")
-        ax.set_xlabel(label)
-        ax.set_ylabel("tracking RMSE")
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    pid = math.nan
+    for label, rows in curves.items():
+        ev = [r for r in rows if np.isfinite(r["eval_rmse"])]
+        pid = ev[0]["pid_rmse"] if ev else pid
+        for ax, key in zip(axes, ("env_steps", "wall_s")):
+            ax.plot([r[key] for r in ev], [r["eval_rmse"] for r in ev], "-", lw=1.3, label=label)
+    for ax, xl in zip(axes, ("env steps", "wall time [s] (this machine)")):
+        ax.axhline(pid, color="k", ls="--", lw=1, label="tuned PID")
+        ax.set_xlabel(xl)
+        ax.set_ylabel("tracking RMSE (greedy policy, seeded episodes)")
         ax.set_yscale("log")
-        ax.grid(alpha=0.3)
-    axes[0].legend()
+        ax.grid(alpha=0.3, which="both")
+    axes[0].legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -361,10 +367,10 @@ def train_ppo_jax(env_id: str, hyperparams: Mapping[str, Any], run_dir: str | Pa
         kw["max_episode_steps"] = int(cfg.train_episode_steps)
     venv = gym.make_vec(env_id, num_envs=cfg.num_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP, **kw)
     kw.pop("max_episode_steps", None)
-    from sixdof.baselines.evaluate import OBSERVATION_KWARGS
+    from sixdof.baselines.evaluate import observation_kwargs, write_csv
 
     # evaluate on the nominal env (the benchmark's), keeping only what changes the policy's observation
-    eval_kw = {k: v for k, v in kw.items() if k in OBSERVATION_KWARGS}
+    eval_kw = observation_kwargs(kw)
     eval_venv = gym.make_vec(env_id, num_envs=cfg.n_eval_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
                              **eval_kw)
     steps = int(cast(Any, eval_venv.unwrapped).max_episode_steps or 500)  # the native sixdof vector env
@@ -412,10 +418,8 @@ def train_ppo_jax(env_id: str, hyperparams: Mapping[str, Any], run_dir: str | Pa
     host = jax.device_get(ts)
     save_mlp_policy(run / "policy.zip", host.params["actor"], host.stats, cfg.obs_clip,
                     dict(meta, timesteps=rows[-1]["env_steps"], eval_rmse=rows[-1]["eval_rmse"]))
-    with open(run / "curve.csv", "w") as f:
-        f.write(",".join(rows[0]) + "\n")
-        f.writelines(",".join(f"{r[k]:.6g}" for k in rows[0]) + "\n" for r in rows)
-    _plot_curve(rows, run / "curve.png", f"ppo-jax on {env_id} (seed {seed}, {cfg.num_envs} envs)")
+    write_csv(run / "curve.csv", rows)
+    plot_curves({"PPO-JAX (greedy)": rows}, run / "curve.png", f"ppo-jax on {env_id} (seed {seed}, {cfg.num_envs} envs)")
     summary = {"algo": "ppo-jax", "env_id": env_id, "seed": seed, "timesteps": int(rows[-1]["env_steps"]),
                "wall_time_s": wall, "setup_s": t_train - t_start, "best_eval_rmse": best[0], "pid_rmse": pid,
                "beat_pid_at": beat_at, "policy": str(run / "policy.zip"), "best_policy": str(run / "best_policy.zip")}

@@ -46,36 +46,21 @@ def _label(run: Path) -> str:
 
 
 def plot_runs(runs: Sequence[str | Path], out: str | Path, title: str | None = None) -> list[dict[str, object]]:
-    """Plot the runs' curves into ``out`` (PNG); returns one summary row per run."""
-    import matplotlib
+    """Plot the runs' curves into ``out`` (PNG, :func:`sixdof.baselines.ppo_jax.plot_curves`); returns one
+    summary row per run."""
+    from sixdof.baselines.ppo_jax import plot_curves
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    labels = [_label(Path(run)) for run in runs]
+    labels = [lab if labels.count(lab) == 1 else Path(run).name for lab, run in zip(labels, runs)]
+    curves = dict(zip(labels, (read_curve(run) for run in runs)))
     table: list[dict[str, object]] = []
-    pid = math.nan
-    for run in map(Path, runs):
-        rows = [r for r in read_curve(run) if math.isfinite(r["eval_rmse"])]
-        pid = rows[0]["pid_rmse"]
-        for ax, key in zip(axes, ("env_steps", "wall_s")):
-            ax.plot([r[key] for r in rows], [r["eval_rmse"] for r in rows], "-", lw=1.3, label=_label(run))
-        first = next((r for r in rows if r["eval_rmse"] <= r["pid_rmse"]), None)
-        table.append({"run": str(run), "best_rmse": min(r["eval_rmse"] for r in rows), "pid_rmse": pid,
+    for run, rows in zip(runs, curves.values()):
+        ev = [r for r in rows if math.isfinite(r["eval_rmse"])]
+        first = next((r for r in ev if r["eval_rmse"] <= r["pid_rmse"]), None)
+        table.append({"run": str(run), "best_rmse": min(r["eval_rmse"] for r in ev), "pid_rmse": ev[0]["pid_rmse"],
                       "beat_at_steps": first["env_steps"] if first else None,
                       "beat_at_wall_s": first["wall_s"] if first else None})
-    for ax, xl in zip(axes, ("env steps", "wall time [s] (this machine)")):
-        ax.axhline(pid, color="k", ls="--", lw=1, label="tuned PID")
-        ax.set_xlabel(xl)
-        ax.set_ylabel("tracking RMSE (greedy policy, 16 seeded episodes)")
-        ax.set_yscale("log")
-        ax.grid(alpha=0.3, which="both")
-    axes[0].legend(fontsize=8)
-    fig.suptitle(title or "ppo-jax learning curves")
-    fig.tight_layout()
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    plot_curves(curves, out, title or "ppo-jax learning curves")
     return table
 
 
