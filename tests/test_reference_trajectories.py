@@ -9,9 +9,11 @@ the signal's scale).
 
 Bit-level agreement holds only for the same numerical libraries: the rollouts cast actions and observations
 to float32, so a one-ulp difference of a numpy/JAX release (seen: numpy 2.4.6 against the release the file
-was first written with) can flip a float32 rounding and shows as ~1e-8 after 1000 closed-loop steps. The
-file records the versions it was written with (``meta|versions``; regenerated from 90fd971's code under the
-versions CI installs); with other versions the tolerance is 1e-6.
+was first written with) or of the CPU's SIMD level (numpy's AVX2 and AVX-512 float64 sin/cos/exp differ in the
+last bit: seen as 3.6e-8 on an AVX2 machine against a file written on another) can flip a float32 rounding and
+shows as ~1e-8 after 1000 closed-loop steps. The file records the versions and SIMD level it was written with
+(``meta|versions``; regenerated from 90fd971's code under the versions CI installs); with others the tolerance
+is 1e-6.
 """
 
 from __future__ import annotations
@@ -83,7 +85,15 @@ def versions() -> str:
         jv = jax.__version__
     except ImportError:  # pragma: no cover - jax is a dependency
         jv = "none"
-    return f"numpy {np.__version__}; jax {jv}; scipy {scipy.__version__}; python {platform.python_version()}"
+    # numpy dispatches float64 sin/cos/exp to different SIMD kernels (AVX2 vs AVX-512) whose last bits differ,
+    # so the CPU's highest dispatched instruction-set level is part of what the bits depend on
+    try:
+        feats = np._core._multiarray_umath.__cpu_features__  # type: ignore[attr-defined]
+        simd = max((k for k, v in feats.items() if v and k.startswith("X86_V")), default="none")
+    except AttributeError:  # pragma: no cover - other numpy layouts / CPUs
+        simd = "unknown"
+    return (f"numpy {np.__version__}; jax {jv}; scipy {scipy.__version__}; python {platform.python_version()}; "
+            f"simd {simd}")
 
 
 def _key(env_id: str, backend: str) -> str:

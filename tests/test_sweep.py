@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import csv
 import math
+import subprocess
+import sys
 
 import pytest
 
@@ -66,14 +68,17 @@ def test_cli_errors_are_one_line(capsys, tmp_path, argv, needle):
     assert not (tmp_path / "sweep").exists()  # nothing ran
 
 
-def test_two_trial_sweep_on_local_ray(tmp_path, capsys):
+def test_two_trial_sweep_on_local_ray(tmp_path):
+    # Ray runs in its own process group, as a user runs the CLI: a Ray driver inside a pytest-xdist worker
+    # forks its node processes from a multithreaded (JAX) process, and a worker died in CI after it
     out = tmp_path / "sweep"
-    res = sweep.main(["--algo", "ppo", "--env", ENV, "--seeds", "0-1", "--timesteps", "256",
-                      "--hyperparams", "n_envs:2", "n_steps:64", "batch_size:64", "n_epochs:1",
-                      "--scenarios", "nominal", "--episodes", "2", "--steps", "100", "--num-cpus", "2",
-                      "--cpus-per-trial", "1",
-                      "--out", str(out), "--ray-verbose", "0"])
-    assert res.failed == 0 and res.out == out
+    argv = ["--algo", "ppo", "--env", ENV, "--seeds", "0-1", "--timesteps", "256",
+            "--hyperparams", "n_envs:2", "n_steps:64", "batch_size:64", "n_epochs:1",
+            "--scenarios", "nominal", "--episodes", "2", "--steps", "100", "--num-cpus", "2",
+            "--cpus-per-trial", "1", "--out", str(out), "--ray-verbose", "0"]
+    proc = subprocess.run([sys.executable, "-m", "sixdof.baselines.sweep", *argv], capture_output=True, text=True,
+                          timeout=900, start_new_session=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
     with open(out / "sweep.csv") as f:
         rows = list(csv.DictReader(f))
     assert [int(r["seed"]) for r in rows] == [0, 1] and all(r["status"] == "ok" for r in rows)
@@ -94,4 +99,4 @@ def test_two_trial_sweep_on_local_ray(tmp_path, capsys):
     md = (out / "sweep.md").read_text()
     assert "| p0_s0 | 0 |" in md and "| p0_s1 | 1 |" in md and "| PID |" in md
     assert "Best grid point: p0" in md
-    assert md in capsys.readouterr().out  # printed at the end
+    assert md.strip() in proc.stdout  # printed at the end
