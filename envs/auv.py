@@ -537,8 +537,8 @@ class AUVTask:
         s = AUVState(x=x0, act=act, current=cur_s, current_mean=xp.stack([V_mean, beta_mean]), v_c=v_c, imu=imu_s,
                      depth=depth_s, dvl=dvl_init(params.dvl), mag=mag_init(params.mag), nav=nav_s,
                      meas_hist=init_history(meas, params.vehicle, params.dt),
-                     refs=refs, t_change=t_change, waypoints=waypoints, wp_index=xp.asarray(0), target=target,
-                     psi_ref=psi_ref, prev_action=xp.zeros(self.action_size), time=zero, energy=zero,
+                     refs=refs, t_change=t_change, waypoints=waypoints, wp_index=xp.asarray(0, dtype=xp.int32),
+                     target=target, psi_ref=psi_ref, prev_action=xp.zeros(self.action_size), time=zero, energy=zero,
                      time_in_tolerance=zero)
         return s, self._observe(s, params)
 

@@ -289,7 +289,7 @@ class QuadTask:
         s0 = QuadState(x=xp.zeros(13),
                        motor=None,  # type: ignore[arg-type]  # placeholder: _reference reads no motor; replaced below
                        wind=wind_s, wind_mean=wind_mean, imu=imu_s, position=pos_s,
-                       gyro=xp.zeros(3), p_meas=xp.zeros(3), waypoints=waypoints, wp_index=xp.asarray(0),
+                       gyro=xp.zeros(3), p_meas=xp.zeros(3), waypoints=waypoints, wp_index=xp.asarray(0, dtype=xp.int32),
                        track_phase=track_phase, prev_action=xp.zeros(4), time=xp.asarray(0.0),
                        soc=xp.zeros((), dtype=normal.dtype) + params.battery_soc0)
         target, target_vel = self._reference(s0, params, 0.0)

@@ -13,6 +13,7 @@ import pytest
 
 import sixdof  # noqa: F401  (registers the ids)
 from sixdof.dynamics.params import params_dataclass
+from sixdof.envs.registration import ENV_IDS
 from sixdof.envs.shell import get_param, make_rollout, randomize_params, set_param
 
 jax = pytest.importorskip("jax")
@@ -197,3 +198,22 @@ def test_user_cache_setting_is_left_alone():
     assert before
     gym.make(ENV_ID).reset(seed=0)
     assert jax.config.jax_compilation_cache_dir == before
+
+
+def _avals(tree):
+    return [(jax.tree_util.keystr(p), str(jax.typeof(x)))
+            for p, x in jax.tree_util.tree_flatten_with_path(tree)[0]]
+
+
+@pytest.mark.parametrize("env_id", sorted(ENV_IDS))
+def test_vector_step_state_has_the_reset_types(env_id):
+    """The state a step returns has exactly the avals (dtype, shape, weak type) of the reset state, so the jitted
+    step is traced and compiled once, not again on the second call (a weak-typed int in the waypoint tasks'
+    reset made every make_vec user pay a second compile: 21k instead of 620k steps/s over 50 steps)."""
+    venv = gym.make_vec(env_id, 3, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    ve = venv.unwrapped
+    before = _avals((ve._keys, ve._state, ve._needs_reset))
+    venv.step(np.zeros((3, venv.single_action_space.shape[0]), np.float32))
+    assert _avals((ve._keys, ve._state, ve._needs_reset)) == before
+    venv.close()
