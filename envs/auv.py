@@ -277,6 +277,8 @@ class AUVState(NamedTuple):
     time: Array  # s since reset
     energy: Array  # J since reset (propeller shaft)
     time_in_tolerance: Array  # s since reset
+    consts: av.AUVConstants  # M, M^-1 and hull coefficients of the episode's vehicle (effects applied), computed
+    #                          once at reset: parameter-derived terms are not recomputed per step (no LAPACK call)
 
 
 def _zero_noise(n: Array, on: bool) -> Array:
@@ -539,7 +541,7 @@ class AUVTask:
                      meas_hist=init_history(meas, params.vehicle, params.dt),
                      refs=refs, t_change=t_change, waypoints=waypoints, wp_index=xp.asarray(0, dtype=xp.int32),
                      target=target, psi_ref=psi_ref, prev_action=xp.zeros(self.action_size), time=zero, energy=zero,
-                     time_in_tolerance=zero)
+                     time_in_tolerance=zero, consts=av.auv_constants(params.vehicle, xp))
         return s, self._observe(s, params)
 
     def step(self, s: AUVState, action: Array, params: AUVTaskParams, normal: Array, uniform: Array) -> StepResult:
@@ -565,7 +567,7 @@ class AUVTask:
         # current over this step: Gauss-Markov about the episode mean, linear in time between samples
         cur, v_c0, v_c1, a_c = episode_current_step(s.current, s.current_mean, params, n_cur)
         v_now = with_current_offset(v_c1, veh)  # the total current at the end of the step (truth, info)
-        consts = av.auv_constants(veh, xp)  # M, M^-1, hull coefficients once per step (effects applied)
+        consts = s.consts  # M, M^-1, hull coefficients of the episode (computed at reset, effects applied)
 
         def substep(j, carry):
             x, act, energy = carry
@@ -646,7 +648,7 @@ class AUVTask:
                        refs=s.refs, t_change=s.t_change,
                        waypoints=s.waypoints, wp_index=wp_index, target=target, psi_ref=psi_ref,
                        prev_action=action * 1.0, time=time, energy=s.energy + e_step,
-                       time_in_tolerance=s.time_in_tolerance + dt * in_tol.astype(x.dtype))
+                       time_in_tolerance=s.time_in_tolerance + dt * in_tol.astype(x.dtype), consts=s.consts)
         obs = self._observe(new, params)
         dtype = x.dtype
         info = {

@@ -245,6 +245,8 @@ class ROVState(NamedTuple):
     time: Array  # s since reset
     energy: Array  # J since reset
     time_in_tolerance: Array  # s since reset
+    consts: rv.ROVConstants  # M, M^-1, B_T, damping, W, B of the episode's vehicle (effects applied), computed
+    #                          once at reset: parameter-derived terms are not recomputed per step (no LAPACK call)
 
 
 def _zero_noise(n: Array, on: bool) -> Array:
@@ -409,7 +411,8 @@ class ROVTask:
         s = ROVState(x=x0, thruster=thr, current=cur_s, current_mean=xp.stack([V_mean, beta_mean]), v_c=v_c,
                      imu=imu_s, usbl=usbl_s, depth=depth_s, dvl=dvl_init(params.dvl), mag=mag_init(params.mag),
                      meas_hist=init_history(meas, params.vehicle, params.dt), station=station,
-                     psi_ref=psi_ref, prev_action=xp.zeros(self.action_size), time=z, energy=z, time_in_tolerance=z)
+                     psi_ref=psi_ref, prev_action=xp.zeros(self.action_size), time=z, energy=z, time_in_tolerance=z,
+                     consts=rv.rov_constants(params.vehicle, xp))
         return s, self._observe(s, params)
 
     def step(self, s: ROVState, action: Array, params: ROVTaskParams, normal: Array, uniform: Array) -> StepResult:
@@ -436,7 +439,7 @@ class ROVTask:
         f_cmd = self.thrust_command(action, params)
         # current over this step: Gauss-Markov about the episode mean, linear in time between samples
         cur, v_c0, v_c1, a_c = episode_current_step(s.current, s.current_mean, params, n_cur)
-        consts = rv.rov_constants(veh, xp)  # M, M^-1, B_T, ... once per step (effects applied)
+        consts = s.consts  # M, M^-1, B_T, ... of the episode (computed at reset, effects applied)
 
         def substep(j, carry):
             x, thr, power = carry
@@ -488,7 +491,7 @@ class ROVTask:
                        dvl=dvl_s, mag=mag_s, meas_hist=push_history(s.meas_hist, meas),
                        station=s.station, psi_ref=s.psi_ref, prev_action=action * 1.0, time=s.time + dt,
                        energy=s.energy + power * dt,
-                       time_in_tolerance=s.time_in_tolerance + dt * in_tol.astype(x.dtype))
+                       time_in_tolerance=s.time_in_tolerance + dt * in_tol.astype(x.dtype), consts=s.consts)
         obs = self._observe(new, params)
         v_c_now = new.v_c
         dtype = x.dtype
