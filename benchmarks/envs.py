@@ -63,8 +63,8 @@ def single_rate(env_id: str, repeats: int, min_time: float) -> float:
     return median_rate(run, repeats, min_time)
 
 
-def vector_rate(env_id: str, n: int, repeats: int, min_time: float) -> float:
-    venv = gym.make_vec(env_id, num_envs=n)
+def vector_rate(env_id: str, n: int, repeats: int, min_time: float, num_shards: int | None = None) -> float:
+    venv = gym.make_vec(env_id, num_envs=n, num_shards=num_shards)
     venv.reset(seed=0)
     shape = cast(tuple[int, ...], venv.single_action_space.shape)  # a Box
     acts = np.random.default_rng(0).uniform(-1, 1, size=(8, n) + shape).astype(np.float32)
@@ -176,8 +176,8 @@ class _Worker:
             self.p.kill()
 
 
-def _sixdof_compile_once(cache_dir: str, vector: bool) -> float:
-    make = "gym.make_vec('QuadHover-v0', num_envs=1)" if vector else "gym.make('QuadHover-v0')"
+def _sixdof_compile_once(cache_dir: str, vector: bool, env_id: str = "QuadHover-v0") -> float:
+    make = f"gym.make_vec({env_id!r}, num_envs=1)" if vector else f"gym.make({env_id!r})"
     code = ("import time, gymnasium as gym, numpy as np, sixdof; "
             f"t1 = time.perf_counter(); e = {make}; e.reset(seed=0); e.step(np.zeros(e.action_space.shape, np.float32)); "
             "print(time.perf_counter() - t1)")
@@ -216,7 +216,7 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
     try:
         for n in sizes:
             cf_setup = worker.ask(f"setup {n}")
-            venv = gym.make_vec("QuadHover-v0", num_envs=n)
+            venv = gym.make_vec("QuadHover-v0", num_envs=n, num_shards=1)
             venv.reset(seed=0)
             shape = cast(tuple[int, ...], venv.single_action_space.shape)  # a Box
             acts = np.random.default_rng(0).uniform(-1, 1, size=(8, n) + shape).astype(np.float32)
@@ -228,27 +228,52 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
                 i["k"] += 1
                 return n
 
-            ours, theirs = [], []
+            shards = len(jax.local_devices())
+            sharded = None
+            if shards > 1 and n % shards == 0:
+                sharded = gym.make_vec("QuadHover-v0", num_envs=n, num_shards=shards)
+                sharded.reset(seed=0)
+                sharded.step(acts[0])
+
+            def run_sharded():
+                sharded.step(acts[i["k"] % 8])
+                i["k"] += 1
+                return n
+
+            ours, ours_sh, theirs = [], [], []
             for r in range(repeats):  # interleaved rounds, alternating who goes first
-                order = (0, 1) if r % 2 == 0 else (1, 0)
+                order = (0, 1, 2) if r % 2 == 0 else (2, 1, 0)
                 for who in order:
                     if who == 0:
                         ours.append(median_rate(run, 1, min_time))
-                    else:
+                    elif who == 1 and sharded is not None:
+                        ours_sh.append(median_rate(run_sharded, 1, min_time))
+                    elif who == 2:
                         theirs.append(worker.ask(f"rate {n} {min_time}")["rate"])
             venv.close()
             a, b = float(np.median(ours)), float(np.median(theirs))
             sim = lambda x: f"{x:,.0f}" if x >= 100 else f"{x:.2f}"
-            rows.append([f"N={n}", fmt_rate(a), fmt_rate(b), sim(a * dt_sixdof), sim(b * cf_setup["dt"]),
-                         f"{a / b:.2f}", f"{a * dt_sixdof / (b * cf_setup['dt']):.2f}"])
+            row = [f"N={n}", fmt_rate(a), fmt_rate(b), sim(a * dt_sixdof), sim(b * cf_setup["dt"]),
+                   f"{a / b:.2f}", f"{a * dt_sixdof / (b * cf_setup['dt']):.2f}"]
+            if shards > 1:
+                c = float(np.median(ours_sh)) if ours_sh else float("nan")
+                row += [fmt_rate(c) if ours_sh else "-", f"{c / b:.2f}" if ours_sh else "-",
+                        f"{c * dt_sixdof / (b * cf_setup['dt']):.2f}" if ours_sh else "-"]
+                if sharded is not None:
+                    sharded.close()
+            rows.append(row)
             print(f"  done N={n}", flush=True)
         cf_counts = worker.ask("count")
     finally:
         worker.close()
     print(f"# QuadHover-v0 (sixdof, dt {dt_sixdof} s) vs DroneReachPos-v0 ({CRAZYFLOW}, jax {cf_setup['jax']}, "
           f"dt {cf_setup['dt']} s); medians of {repeats} interleaved rounds; crazyflow steps block_until_ready")
-    print_table(["N", "sixdof steps/s", "crazyflow steps/s", "sixdof sim s/s", "crazyflow sim s/s",
-                 "ratio steps/s", "ratio sim s/s"], rows)
+    header = ["N", "sixdof steps/s", "crazyflow steps/s", "sixdof sim s/s", "crazyflow sim s/s", "ratio steps/s",
+              "ratio sim s/s"]
+    if len(jax.local_devices()) > 1:
+        d = len(jax.local_devices())
+        header += [f"sixdof {d} shards steps/s", f"ratio {d} shards steps/s", f"ratio {d} shards sim s/s"]
+    print_table(header, rows)
     crows = []
     with tempfile.TemporaryDirectory() as d1, tempfile.TemporaryDirectory() as d2, tempfile.TemporaryDirectory() as d3:
         single = [_sixdof_compile_once(d1, vector=False) for _ in range(2)]
@@ -265,6 +290,19 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
     print_table(["id", "compile cold s", "compile warm s", "jaxpr eqns", "HLO instructions"], crows)
 
 
+def print_compile_table(ids: list[str]) -> None:
+    """make + reset + first step of every id in fresh processes: cold (empty persistent cache), then warm."""
+    rows = []
+    for env_id in ids:
+        with tempfile.TemporaryDirectory() as d1, tempfile.TemporaryDirectory() as d2:
+            single = [_sixdof_compile_once(d1, vector=False, env_id=env_id) for _ in range(2)]
+            vec = [_sixdof_compile_once(d2, vector=True, env_id=env_id) for _ in range(2)]
+        rows.append([env_id, f"{single[0]:.1f}", f"{single[1]:.1f}", f"{vec[0]:.1f}", f"{vec[1]:.1f}"])
+        print(f"  compiled {env_id}", flush=True)
+    print("# make + reset + first step in a fresh process [s]: cold = empty persistent compile cache, warm = filled")
+    print_table(["env id", "gym.make cold s", "gym.make warm s", "make_vec N=1 cold s", "make_vec N=1 warm s"], rows)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true")
@@ -273,7 +311,15 @@ def main(argv=None) -> None:
     ap.add_argument("--compare", choices=["crazyflow"], default=None)
     ap.add_argument("--graph", action="store_true", help="also print the graph size of every jitted step")
     ap.add_argument("--graph-only", action="store_true", help="print only the graph-size table (no timing)")
+    ap.add_argument("--compile", action="store_true", help="also print every id's compile time, cold and warm cache")
+    ap.add_argument("--cpu-devices", type=int, default=1,
+                    help="CPU devices JAX exposes (sixdof.envs.sharding.use_cpu_devices): with 2 the vector envs "
+                         "split their batch over both cores; the crazyflow comparison then adds a sharded column")
     args = ap.parse_args(argv)
+    if args.cpu_devices != 1:
+        from sixdof.envs.sharding import use_cpu_devices
+
+        use_cpu_devices(args.cpu_devices)
     if args.compare == "crazyflow":
         sizes = [int(s) for s in (args.sizes or "1,1024,4096").split(",")]
         compare_crazyflow(sizes, repeats=3 if args.quick else 5, min_time=0.2 if args.quick else 0.5)
@@ -286,7 +332,8 @@ def main(argv=None) -> None:
         print_graph(args.ids.split(","), sizes)
         return
     print(f"# env steps/s (median of {repeats}); {platform.machine()}, {os.cpu_count()} CPUs, "
-          f"jax {jax.__version__} on {jax.default_backend()}, x64={cast(Any, jax.config).jax_enable_x64}")
+          f"jax {jax.__version__} on {jax.default_backend()} ({len(jax.local_devices())} device(s): vector envs "
+          f"shard over all), x64={cast(Any, jax.config).jax_enable_x64}")
     rows = []
     for env_id in args.ids.split(","):
         task = cast(Any, gym.make(env_id).unwrapped).task
@@ -299,6 +346,8 @@ def main(argv=None) -> None:
         rows.append(row)
         print(f"  done {env_id}", flush=True)
     print_table(["env id", "dt / substeps", "single make"] + [f"make_vec N={n}" for n in sizes], rows)
+    if args.compile:
+        print_compile_table(args.ids.split(","))
     if args.graph:
         print_graph(args.ids.split(","), sizes)
 

@@ -463,10 +463,10 @@ def _make(mode: str):
                            backend=backend, render_mode=render_mode)
 
     def vinit(self, num_envs=1, params=None, randomize=None, max_episode_steps=None, autoreset_mode=None,
-              render_mode=None, backend="jax", **kwargs):
+              render_mode=None, backend="jax", num_shards=None, **kwargs):
         SixDofVectorEnv.__init__(self, QuadTask(mode=mode, **kwargs), num_envs, params=params, randomize=randomize,
                                  max_episode_steps=max_episode_steps, autoreset_mode=autoreset_mode,
-                                 render_mode=render_mode, backend=backend)
+                                 render_mode=render_mode, backend=backend, num_shards=num_shards)
 
     return init, vinit
 

@@ -532,10 +532,10 @@ def _make():
                            render_mode=render_mode, divergence_reward=divergence_reward)
 
     def vinit(self, num_envs=1, params=None, randomize=None, max_episode_steps=None, autoreset_mode=None,
-              render_mode=None, divergence_reward=-10.0, backend="jax", **kwargs):
+              render_mode=None, divergence_reward=-10.0, backend="jax", num_shards=None, **kwargs):
         SixDofVectorEnv.__init__(self, ROVTask(**kwargs), num_envs, params=params, randomize=randomize,
                                  max_episode_steps=max_episode_steps, autoreset_mode=autoreset_mode,
-                                 render_mode=render_mode, divergence_reward=divergence_reward, backend=backend)
+                                 render_mode=render_mode, divergence_reward=divergence_reward, backend=backend, num_shards=num_shards)
 
     return init, vinit
 

@@ -38,6 +38,7 @@ from gymnasium import spaces
 
 from sixdof.dynamics.backend import HAS_JAX, namespace
 from sixdof.dynamics.effects import get_path, set_path
+from sixdof.envs.sharding import batch_mesh, batch_sharding, resolve_shards, shard_batched
 
 if HAS_JAX:
     import jax
@@ -598,7 +599,7 @@ def make_rollout(venv: "SixDofVectorEnv", policy_apply: Callable[[Any, Any, Any]
             out = policy_apply(policy_params, obs, k)
             out, aux = out if isinstance(out, tuple) else (out, None)
             actions = jnp.clip(jnp.asarray(out, act_dtype), -1.0, 1.0)
-            keys, state, needs, packed = venv._batched_step(keys, state, needs, actions, params)
+            keys, state, needs, packed = venv._device_step(keys, state, needs, actions, params)
             return VectorCarry(keys, state, needs, params), (obs, actions, packed, aux)
 
         carry, (obs, actions, packed, aux) = jax.lax.scan(body, VectorCarry(*carry), jax.random.split(key, num_steps))
@@ -633,6 +634,9 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
     default: the step after an episode end resets that sub-env and returns its first observation) or
     ``SAME_STEP`` (reset within the ending step; the last observation is in ``info["final_obs"]``).
     Episodes are truncated after ``max_episode_steps`` (inside the batched call) and on divergence.
+    ``num_shards``: split the batch over that many local devices (:mod:`sixdof.envs.sharding`; default: all of
+    them when JAX has several and they divide ``num_envs``, else 1). On a CPU, JAX has one device unless
+    :func:`sixdof.envs.sharding.use_cpu_devices` was called before its first computation.
     """
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 25, "autoreset_mode": None}
@@ -648,6 +652,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         render_mode: str | None = None,
         divergence_reward: float = -10.0,
         backend: str = "jax",
+        num_shards: int | None = None,
     ):
         if not HAS_JAX:
             raise ImportError("native vector envs need JAX: pip install 'sixdof[jax]'")
@@ -680,14 +685,23 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         self._renderer: Any = None
         self._truth_size = int(jax.eval_shape(
             lambda k: task.truth(self._core.reset_key(k, self.params)[1].task), jax.random.PRNGKey(0)).shape[0])
+        self.num_shards = resolve_shards(self.num_envs, num_shards)
+        vreset = jax.vmap(self._core.reset_key, in_axes=(0, None))
+        self._device_step: Any = self._batched_step  # the step as traced inside jit (make_rollout scans it)
+        self._batch_sharding: Any = None
+        if self.num_shards > 1:  # every shard steps (and resets) its own sub-envs on its own device
+            mesh = batch_mesh(self.num_shards)
+            self._batch_sharding = batch_sharding(mesh)
+            vreset = shard_batched(vreset, mesh, (True, False), 2)
+            self._device_step = shard_batched(self._batched_step, mesh, (True, True, True, True, False), 4)
         key = _cache_key(task, self._core)
         if key is not None:
-            key = ("vector", self.max_episode_steps, mode.value) + key
+            key = ("vector", self.max_episode_steps, mode.value, self.num_shards) + key
         cached = _JIT_CACHE.get(key) if key is not None else None
         if cached is None:
             # the jitted functions depend only on what the key holds (task config, randomisation, limit,
-            # autoreset mode); shapes (num_envs) are handled by jit's own per-shape cache
-            cached = (jax.jit(jax.vmap(self._core.reset_key, in_axes=(0, None))), jax.jit(self._batched_step))
+            # autoreset mode, shards); shapes (num_envs) are handled by jit's own per-shape cache
+            cached = (jax.jit(vreset), jax.jit(self._device_step))
             if key is not None:
                 _JIT_CACHE[key] = cached
         self._reset_fn: Any = cached[0]
@@ -805,8 +819,12 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             self.params = coerce_params(self.task, options["params"])
         self._params_dev = jax.device_put(self.params)  # one transfer, not one per step
         keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+        if self._batch_sharding is not None:
+            keys = jax.device_put(keys, self._batch_sharding)
         self._keys, self._state = self._reset_fn(keys, self._params_dev)
         self._needs_reset = jnp.zeros(self.num_envs, dtype=bool)
+        if self._batch_sharding is not None:
+            self._needs_reset = jax.device_put(self._needs_reset, self._batch_sharding)
         obs = _to_obs(self._state.obs, self.observation_space)
         truth = np.asarray(jax.vmap(self.task.truth)(self._state.task))
         return obs, {"state": truth, "_state": np.ones(self.num_envs, dtype=bool)}
@@ -815,8 +833,9 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         a = check_action(actions, self.task.action_size, self.num_envs)
+        a_dev = jnp.asarray(a) if self._batch_sharding is None else jax.device_put(a, self._batch_sharding)
         self._keys, self._state, self._needs_reset, packed = self._step_fn(
-            self._keys, self._state, self._needs_reset, jnp.asarray(a), self._params_dev
+            self._keys, self._state, self._needs_reset, a_dev, self._params_dev
         )
         packed = np.asarray(packed)
         cols: dict[str, np.ndarray] = {}
