@@ -18,8 +18,10 @@ from sixdof.dynamics.backend import Array, namespace
 from sixdof.dynamics.battery import BatteryParams, battery_step, crazyflie_battery, iris_battery
 from sixdof.dynamics.disturbances.wind import (
     WIND_NOISE_SIZE,
+    DrydenDiscretization,
     WindParams,
     WindState,
+    dryden_discretization,
     wind_init,
     wind_step,
     wind_velocity,
@@ -146,6 +148,8 @@ class QuadState(NamedTuple):
     prev_action: Array  # (4,)
     time: Array  # s since reset
     soc: Array  # battery state of charge [0, 1]
+    wind_matrices: DrydenDiscretization  # the turbulence filter's one-step matrices at the nominal airspeed and
+    #                                      altitude, computed once at reset (parameter-derived, not per step)
 
 
 class QuadTask:
@@ -291,7 +295,8 @@ class QuadTask:
                        wind=wind_s, wind_mean=wind_mean, imu=imu_s, position=pos_s,
                        gyro=xp.zeros(3), p_meas=xp.zeros(3), waypoints=waypoints, wp_index=xp.asarray(0, dtype=xp.int32),
                        track_phase=track_phase, prev_action=xp.zeros(4), time=xp.asarray(0.0),
-                       soc=xp.zeros((), dtype=normal.dtype) + params.battery_soc0)
+                       soc=xp.zeros((), dtype=normal.dtype) + params.battery_soc0,
+                       wind_matrices=dryden_discretization(params.wind, params.dt))
         target, target_vel = self._reference(s0, params, 0.0)
         p0 = target + params.start_offset * sym[0:3]
         v0 = target_vel + params.start_speed * sym[3:6]
@@ -315,7 +320,7 @@ class QuadTask:
         u_imu, u_pos = smp.uniform(1), smp.uniform(1)
         smp.check_consumed()
         # wind (turbulence evolves once per control period; gusts are evaluated at the step time)
-        wind_s = wind_step(s.wind, params.wind, dt, n_wind)
+        wind_s = wind_step(s.wind, params.wind, dt, n_wind, matrices=s.wind_matrices)
         wind = (s.wind_mean + wind_velocity(wind_s, params.wind, s.time)) if params.wind_on else xp.zeros(3)
         veh = params.vehicle
 
