@@ -84,7 +84,7 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 
 from sixdof.dynamics import marine
-from sixdof.dynamics.backend import namespace
+from sixdof.dynamics.backend import namespace, stack
 from sixdof.dynamics.effects import make_effects
 from sixdof.dynamics.marine_effects import (
     AUV_EFFECTS,
@@ -475,16 +475,16 @@ def munk_coupling(M_A: Array, nu_r: Array) -> Array:
     v, w = nu_r[:3], nu_r[3:]
     a = M[:3, :3] @ v + M[:3, 3:] @ w
     zero = xp.zeros_like(v[0])
-    force = _cross(xp, xp.stack([zero, w[1], w[2]]), a)
+    force = _cross(xp, stack(xp, [zero, w[1], w[2]]), a)
     moment = _cross(xp, v, a)
-    return xp.concatenate([force, xp.stack([zero, moment[1], moment[2]])])
+    return xp.concatenate([force, stack(xp, [zero, moment[1], moment[2]])])
 
 
 def saturate(u: Array, params: AUVParams) -> Array:
     """Clip the controls to |delta_r|, |delta_s| <= delta_max [rad] and |n| <= n_max [rpm]."""
     xp = namespace(u, params)
     dm, nm = params.delta_max, params.n_max
-    return xp.stack([xp.clip(u[0], -dm, dm), xp.clip(u[1], -dm, dm), xp.clip(u[2], -nm, nm)])
+    return stack(xp, [xp.clip(u[0], -dm, dm), xp.clip(u[1], -dm, dm), xp.clip(u[2], -nm, nm)])
 
 
 def control_inputs(u: Array, params: AUVParams) -> Array:
@@ -501,7 +501,7 @@ def _norm(*c: Array) -> Array:
 
 def _cross(xp: Any, a: Array, b: Array) -> Array:
     """a x b for 3-vectors (explicit components: much cheaper than np.cross on small arrays)."""
-    return xp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    return stack(xp, [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def _wrench(xp: Any, r: Array, F: Array) -> Array:
@@ -569,7 +569,7 @@ def _crossflow(nu_r: Array, params: AUVParams, crossflow_cd: Array) -> Array:
     fy = k * speed * v_loc
     fz = k * speed * w_loc
     zero = xp.zeros_like(nu_r[0])
-    return xp.stack([zero, xp.sum(fy), xp.sum(fz), zero, -xp.sum(x * fz), xp.sum(x * fy)])
+    return stack(xp, [zero, xp.sum(fy), xp.sum(fz), zero, -xp.sum(x * fz), xp.sum(x * fy)])
 
 
 def _hull_lift_drag(nu_r: Array, params: AUVParams, hull_cd0: Array, hull_cl_alpha: Array) -> Array:
@@ -584,7 +584,7 @@ def _hull_lift_drag(nu_r: Array, params: AUVParams, hull_cd0: Array, hull_cl_alp
     q = 0.5 * params.rho * params.hull_area
     # lift = q C_L U^2 * (s^2, -u v, -u w) / (U s) with C_L U^2 = C_L_alpha u s  ->  q C_L_alpha u / U * (...)
     kl = q * hull_cl_alpha * u / U
-    lift = xp.stack([kl * s2, -kl * u * v, -kl * u * w])
+    lift = stack(xp, [kl * s2, -kl * u * v, -kl * u * w])
     cl = hull_cl_alpha * u * xp.sqrt(s2 + _EPS_SPEED**2) / (U * U)  # C_L (regularised)
     drag = -q * (hull_cd0 + params.hull_cd_induced * cl * cl) * U * V
     return _wrench(xp, r, lift + drag)
@@ -604,7 +604,7 @@ def _terms(x: Array, u: Array, params: AUVParams, v_c_n: Array, a_c_n: Array, c:
     U_r = _norm(nu_r[0], nu_r[1], nu_r[2])
     fade = xp.exp(-params.lin_damping_fade * U_r)
     one = xp.ones_like(fade)
-    d_lin = c.D_lin * xp.stack([fade, fade, fade, one, one, one])
+    d_lin = c.D_lin * stack(xp, [fade, fade, fade, one, one, one])
     linear = d_lin * nu_r + c.D_quad * xp.abs(nu_r) * nu_r
     hull = _hull_lift_drag(nu_r, params, c.hull_cd0, c.hull_cl_alpha)
     cross = _crossflow(nu_r, params, c.crossflow_cd)
@@ -619,12 +619,12 @@ def _terms(x: Array, u: Array, params: AUVParams, v_c_n: Array, a_c_n: Array, c:
     k_r, k_s = (None, None) if c.fin_lift is None else (c.fin_lift[0], c.fin_lift[1])
     fx_r, fy_r = _fin_force(vr[0], vr[1], delta_r, params.rudder_area, params, k_r)
     fx_s, fz_s = _fin_force(vs[0], vs[2], delta_s, params.stern_area, params, k_s)
-    tau_rudder = _wrench(xp, r_r, xp.stack([fx_r, fy_r, zero]))
-    tau_stern = _wrench(xp, r_s, xp.stack([fx_s, zero, fz_s]))
+    tau_rudder = _wrench(xp, r_r, stack(xp, [fx_r, fy_r, zero]))
+    tau_stern = _wrench(xp, r_s, stack(xp, [fx_s, zero, fz_s]))
     tau_fins = tau_rudder + tau_stern
 
     thrust, torque = _propeller(n, nu_r[0], params)
-    tau_prop = xp.stack([thrust, zero, zero, torque, zero, zero])
+    tau_prop = stack(xp, [thrust, zero, zero, torque, zero, zero])
 
     g_eta = marine.restoring_forces(q, c.W, c.B, c.r_g, c.r_b)
     return {

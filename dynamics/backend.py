@@ -89,6 +89,14 @@ def namespace(*args: Any):
     return np
 
 
+def stack(xp: Any, items: Any) -> Any:
+    """``xp.stack(items)`` (a new leading axis). With numpy it is ``np.array(items)``: the same values about 10x
+    faster for the 0-d and 3-vector pieces the models assemble (np.stack ~9 us per call, np.array ~1 us)."""
+    if xp is np:
+        return np.array(items)
+    return xp.stack(items)
+
+
 def require_jax() -> None:
     """Raise an ImportError with an installation hint if JAX is missing."""
     if not HAS_JAX:

@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 
 from sixdof.dynamics.atmosphere import density_ratio
-from sixdof.dynamics.backend import Array, check_array, namespace
+from sixdof.dynamics.backend import Array, check_array, namespace, stack
 
 __all__ = [
     "LAYOUTS",
@@ -129,7 +129,7 @@ def allocation_matrix(params: Any) -> Array:
     x, y = rotor_positions(params)
     spin = xp.asarray(np.asarray(params.spin, dtype=np.float64))
     k_T = params.k_T
-    return xp.stack([k_T * xp.ones_like(x), k_T * y, -k_T * x, -params.k_Q * spin])
+    return stack(xp, [k_T * xp.ones_like(x), k_T * y, -k_T * x, -params.k_Q * spin])
 
 
 def mixer_matrix(params: Any) -> Array:
@@ -166,4 +166,4 @@ def crazyflie_firmware_mixer(thrust: Array, roll: Array, pitch: Array, yaw: Arra
     p = 0.5 * xp.asarray(pitch, dtype=float)
     t = xp.asarray(thrust, dtype=float)
     y = xp.asarray(yaw, dtype=float)
-    return xp.stack([t - r + p + y, t - r - p - y, t + r - p + y, t + r + p - y])
+    return stack(xp, [t - r + p + y, t - r - p - y, t + r - p + y, t + r + p - y])

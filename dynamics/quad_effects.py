@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sixdof.dynamics.atmosphere import density_ratio
-from sixdof.dynamics.backend import Array, namespace
+from sixdof.dynamics.backend import Array, namespace, stack
 from sixdof.dynamics.effects import EffectRegistry, EffectSpec
 
 __all__ = [
@@ -71,7 +71,7 @@ def com_offset_term(c: Array, x: Array, thrusts: Array, v_air_body: Array, param
     """Torque -c x [0, 0, T] [N m, FLU] of the total thrust T acting at -c from the shifted CoM."""
     c = xp.asarray(c)
     T = xp.sum(thrusts)
-    return None, None, xp.stack([-c[1] * T, c[0] * T, 0.0 * T])
+    return None, None, stack(xp, [-c[1] * T, c[0] * T, 0.0 * T])
 
 
 def linear_drag_term(c: Array, x: Array, thrusts: Array, v_air_body: Array, params: Any, xp: Any):
@@ -81,7 +81,7 @@ def linear_drag_term(c: Array, x: Array, thrusts: Array, v_air_body: Array, para
 
 def rotor_drag_moment_term(k: Array, x: Array, thrusts: Array, v_air_body: Array, params: Any, xp: Any):
     """Body torque k (v_y, -v_x, 0) [N m, FLU] of the body air velocity (rotor drag above the CoM)."""
-    return None, None, k * xp.stack([v_air_body[1], -v_air_body[0], 0.0 * v_air_body[0]])
+    return None, None, k * stack(xp, [v_air_body[1], -v_air_body[0], 0.0 * v_air_body[0]])
 
 
 def external_force_term(f: Array, x: Array, thrusts: Array, v_air_body: Array, params: Any, xp: Any):

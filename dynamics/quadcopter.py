@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from sixdof.dynamics.atmosphere import H_MIN, H_TROPOPAUSE, air_density, density_ratio
-from sixdof.dynamics.backend import Array, check_array, is_tracer, namespace
+from sixdof.dynamics.backend import Array, check_array, is_tracer, namespace, stack
 from sixdof.dynamics.effects import make_effects
 from sixdof.dynamics.integrators import integrate
 from sixdof.dynamics.mixer import (
@@ -318,32 +318,32 @@ def _rotmat(xp, q: Array) -> Array:
         2 * (a * b + c * w), 1 - 2 * (a * a + c * c), 2 * (b * c - a * w),
         2 * (a * c - b * w), 2 * (b * c + a * w), 1 - 2 * (a * a + b * b),
     ]
-    return xp.reshape(xp.stack(entries), (3, 3))
+    return xp.reshape(stack(xp, entries), (3, 3))
 
 
 def _cross(xp, a: Array, b: Array) -> Array:
-    return xp.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    return stack(xp, [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def _quat_dot(xp, q: Array, om: Array) -> Array:
     """q_dot = 1/2 q ⊗ [0, omega] = T(q) omega (Fossen eq. 2.78)."""
     w, a, b, c = q[0], q[1], q[2], q[3]
     p, r, s = om[0], om[1], om[2]
-    return 0.5 * xp.stack(
+    return 0.5 * stack(xp, 
         [-a * p - b * r - c * s, w * p - c * r + b * s, c * p + w * r - a * s, -b * p + a * r + w * s]
     )
 
 
 def _drag_body(xp, vb: Array, wsum: Array, params: QuadParams, sigma: Array) -> Array:
     k_xy, k_z = params.k_drag_xy, params.k_drag_z
-    rotor = -wsum * xp.stack([k_xy * vb[0], k_xy * vb[1], k_z * vb[2]])
+    rotor = -wsum * stack(xp, [k_xy * vb[0], k_xy * vb[1], k_z * vb[2]])
     body = -xp.asarray(params.body_drag) * xp.abs(vb) * vb
     return sigma * (rotor + body)
 
 
 def _gyro(xp, om: Array, h: Array) -> Array:
     """-omega x [0, 0, h] for rotor angular momentum h [N m s] along +z_b."""
-    return xp.stack([-h * om[1], h * om[0], 0.0 * h])
+    return stack(xp, [-h * om[1], h * om[0], 0.0 * h])
 
 
 def hover_rotor_speed(params: QuadParams, altitude: Array = 0.0) -> Array:
@@ -401,7 +401,7 @@ def _lu3_solve(xp, lu: tuple, b: Array) -> Array:
     x2 = ((b[2] - l20 * b[0]) - l21 * y1) / u22
     x1 = (y1 - u12 * x2) / u11
     x0 = (b[0] - a02 * x2 - a01 * x1) / a00
-    return xp.stack([x0, x1, x2])
+    return stack(xp, [x0, x1, x2])
 
 
 def _derivative(

@@ -16,7 +16,7 @@ Sec. 2.2 (Euler angles) and 2.3 (unit quaternions).
 
 from __future__ import annotations
 
-from sixdof.dynamics.backend import Array, namespace
+from sixdof.dynamics.backend import Array, namespace, stack
 
 __all__ = [
     "skew",
@@ -39,11 +39,11 @@ def skew(v: Array) -> Array:
     """Skew-symmetric cross-product matrix S(v) with S(v) w = v x w (Fossen eq. 2.8)."""
     xp = namespace(v)
     z = xp.zeros_like(v[0])
-    return xp.stack(
+    return stack(xp, 
         [
-            xp.stack([z, -v[2], v[1]]),
-            xp.stack([v[2], z, -v[0]]),
-            xp.stack([-v[1], v[0], z]),
+            stack(xp, [z, -v[2], v[1]]),
+            stack(xp, [v[2], z, -v[0]]),
+            stack(xp, [-v[1], v[0], z]),
         ]
     )
 
@@ -53,7 +53,7 @@ def quat_multiply(a: Array, b: Array) -> Array:
     xp = namespace(a, b)
     aw, ax, ay, az = a[0], a[1], a[2], a[3]
     bw, bx, by, bz = b[0], b[1], b[2], b[3]
-    return xp.stack(
+    return stack(xp, 
         [
             aw * bw - ax * bx - ay * by - az * bz,
             aw * bx + ax * bw + ay * bz - az * by,
@@ -65,7 +65,7 @@ def quat_multiply(a: Array, b: Array) -> Array:
 
 def quat_conjugate(q: Array) -> Array:
     xp = namespace(q)
-    return xp.stack([q[0], -q[1], -q[2], -q[3]])
+    return stack(xp, [q[0], -q[1], -q[2], -q[3]])
 
 
 def quat_normalize(q: Array) -> Array:
@@ -78,11 +78,11 @@ def quat_to_rotmat(q: Array) -> Array:
     """Rotation matrix R(q) (body -> world) of a unit quaternion (Fossen eq. 2.72)."""
     xp = namespace(q)
     w, x, y, z = q[0], q[1], q[2], q[3]
-    return xp.stack(
+    return stack(xp, 
         [
-            xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)]),
-            xp.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)]),
-            xp.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]),
+            stack(xp, [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)]),
+            stack(xp, [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)]),
+            stack(xp, [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]),
         ]
     )
 
@@ -91,12 +91,12 @@ def quat_rate_matrix(q: Array) -> Array:
     """T(q) (4x3) with q_dot = T(q) omega_body (Fossen eq. 2.78)."""
     xp = namespace(q)
     w, x, y, z = q[0], q[1], q[2], q[3]
-    return 0.5 * xp.stack(
+    return 0.5 * stack(xp, 
         [
-            xp.stack([-x, -y, -z]),
-            xp.stack([w, -z, y]),
-            xp.stack([z, w, -x]),
-            xp.stack([-y, x, w]),
+            stack(xp, [-x, -y, -z]),
+            stack(xp, [w, -z, y]),
+            stack(xp, [z, w, -x]),
+            stack(xp, [-y, x, w]),
         ]
     )
 
@@ -112,7 +112,7 @@ def euler_to_quat(phi: Array, theta: Array, psi: Array) -> Array:
     cr, sr = xp.cos(phi / 2), xp.sin(phi / 2)
     cp, sp = xp.cos(theta / 2), xp.sin(theta / 2)
     cy, sy = xp.cos(psi / 2), xp.sin(psi / 2)
-    return xp.stack(
+    return stack(xp, 
         [
             cr * cp * cy + sr * sp * sy,
             sr * cp * cy - cr * sp * sy,
@@ -129,7 +129,7 @@ def quat_to_euler(q: Array) -> Array:
     phi = xp.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     theta = xp.arcsin(xp.clip(2 * (w * y - x * z), -1.0, 1.0))
     psi = xp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return xp.stack([phi, theta, psi])
+    return stack(xp, [phi, theta, psi])
 
 
 def euler_to_rotmat(phi: Array, theta: Array, psi: Array) -> Array:

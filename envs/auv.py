@@ -36,7 +36,7 @@ import numpy as np
 from sixdof.dynamics import auv as av
 from sixdof.dynamics import marine
 from sixdof.dynamics.actuators import ActuatorParams, ActuatorState, actuator_init, actuator_step
-from sixdof.dynamics.backend import namespace
+from sixdof.dynamics.backend import namespace, stack
 from sixdof.dynamics.disturbances.current import (
     CURRENT_NOISE_SIZE,
     CurrentParams,
@@ -426,7 +426,7 @@ class AUVTask:
         n_c, n_max = params.cruise_rpm, params.vehicle.n_max
         ap = a.get("propeller", zero)
         n = xp.where(ap >= 0.0, n_c + ap * (n_max - n_c), n_c * (1.0 + ap))
-        return xp.stack([dm * a.get("rudder", zero), dm * a.get("stern", zero), n])
+        return stack(xp, [dm * a.get("rudder", zero), dm * a.get("stern", zero), n])
 
     @staticmethod
     def _bollard_power(v: av.AUVParams, n_rpm: float) -> float:
@@ -459,7 +459,7 @@ class AUVTask:
         dpsi = psi_m - psi_ref
         act = s.act.output / xp.asarray(params.actuator.u_max)  # fin / shaft position encoders
         return xp.concatenate([
-            xp.stack([z_m - s.target[2], z_m, xp.sin(dpsi), xp.cos(dpsi), dist]),
+            stack(xp, [z_m - s.target[2], z_m, xp.sin(dpsi), xp.cos(dpsi), dist]),
             m[11:13], m[1:4], m[4:7], act, s.prev_action,
         ])
 
@@ -495,26 +495,26 @@ class AUVTask:
         psi0 = math.pi * sym[2]
         if mode == "depth":
             z2 = zr[0] + (zr[1] - zr[0]) * u[1]
-            refs = xp.stack([xp.stack([z1, psi0]), xp.stack([z2, psi0])])
+            refs = stack(xp, [stack(xp, [z1, psi0]), stack(xp, [z2, psi0])])
             z0 = xp.clip(z1 + params.start_depth_offset * sym[7], params.min_start_depth, params.depth_limit - 1.0)
         else:
             psi1 = wrap_angle(psi0 + sign[0] * (hr[0] + (hr[1] - hr[0]) * u[3]))
             psi2 = wrap_angle(psi1 + sign[1] * (hr[0] + (hr[1] - hr[0]) * u[1]))
-            refs = xp.stack([xp.stack([z1, psi1]), xp.stack([z1, psi2])])
+            refs = stack(xp, [stack(xp, [z1, psi1]), stack(xp, [z1, psi2])])
             z0 = z1
         change = params.target_change and mode != "waypoint"
         t_change = (tr[0] + (tr[1] - tr[0]) * u[6]) if change else _NEVER + 0.0 * u[6]
         # waypoints: legs of U(d) m, course changes U(-turn, turn), depth steps U(-slope, slope) x leg
-        start = xp.stack([0.0 * z0, 0.0 * z0, z0])
+        start = stack(xp, [0.0 * z0, 0.0 * z0, z0])
         wd = xp.asarray(params.waypoint_distance)
         pts, p, chi = [start], start, psi0
         for k in range(N_WAYPOINTS):
             d = wd[0] + (wd[1] - wd[0]) * u_wp[k, 0]
             chi = chi + params.waypoint_turn * (2.0 * u_wp[k, 1] - 1.0) * (1.0 if k > 0 else 0.5)
             z = xp.clip(p[2] + params.waypoint_slope * d * (2.0 * u_wp[k, 2] - 1.0), zr[0], zr[1])
-            p = xp.stack([p[0] + d * xp.cos(chi), p[1] + d * xp.sin(chi), z])
+            p = stack(xp, [p[0] + d * xp.cos(chi), p[1] + d * xp.sin(chi), z])
             pts.append(p)
-        waypoints = xp.stack(pts)
+        waypoints = stack(xp, pts)
         # attitude, velocity (water-relative cruise), current
         q0 = euler_to_quat(0.0 * psi0, params.start_pitch * sym[8], psi0)
         V_mean = params.current_speed_min + (params.current_speed_max - params.current_speed_min) * u[9]
@@ -526,17 +526,17 @@ class AUVTask:
         cur_s, v_c = episode_current_reset(params, V_mean, beta_mean, n_cur)
         v_c = with_current_offset(v_c, params.vehicle)  # the total current (truth), incl. the current_ned effect
         R = quat_to_rotmat(q0)
-        nu0 = xp.concatenate([xp.stack([params.cruise_speed + 0.0 * z0, 0.0 * z0, 0.0 * z0]) + R.T @ v_c, xp.zeros(3)])
+        nu0 = xp.concatenate([stack(xp, [params.cruise_speed + 0.0 * z0, 0.0 * z0, 0.0 * z0]) + R.T @ v_c, xp.zeros(3)])
         x0 = xp.concatenate([start, q0, nu0])
-        act = actuator_init(params.actuator, xp.stack([0.0 * z0, 0.0 * z0, params.cruise_rpm + 0.0 * z0]))
+        act = actuator_init(params.actuator, stack(xp, [0.0 * z0, 0.0 * z0, params.cruise_rpm + 0.0 * z0]))
         eul = quat_to_euler(q0)
         meas = xp.concatenate([z0[None], nu0[0:3], nu0[3:6], eul[2:3], start, eul[0:2]])
         if mode == "waypoint":
             _, target, psi_ref = self._waypoint_refs(start, waypoints, xp.asarray(0))
         else:
-            target, psi_ref = xp.stack([start[0], start[1], refs[0, 0]]), refs[0, 1]
+            target, psi_ref = stack(xp, [start[0], start[1], refs[0, 0]]), refs[0, 1]
         zero = xp.zeros(())
-        s = AUVState(x=x0, act=act, current=cur_s, current_mean=xp.stack([V_mean, beta_mean]), v_c=v_c, imu=imu_s,
+        s = AUVState(x=x0, act=act, current=cur_s, current_mean=stack(xp, [V_mean, beta_mean]), v_c=v_c, imu=imu_s,
                      depth=depth_s, dvl=dvl_init(params.dvl), mag=mag_init(params.mag), nav=nav_s,
                      meas_hist=init_history(meas, params.vehicle, params.dt),
                      refs=refs, t_change=t_change, waypoints=waypoints, wp_index=xp.asarray(0, dtype=xp.int32),
@@ -624,7 +624,7 @@ class AUVTask:
         else:
             changed = (time >= s.t_change).astype(x.dtype)
             ref = s.refs[0] + changed * (s.refs[1] - s.refs[0])
-            target, psi_ref = xp.stack([p[0], p[1], ref[0]]), ref[1]
+            target, psi_ref = stack(xp, [p[0], p[1], ref[0]]), ref[1]
             wp_index, success, cte, distance = s.wp_index, xp.asarray(False), zero, zero
         e_z = p[2] - target[2]
         e_psi = wrap_angle(eul[2] - psi_ref)

@@ -14,7 +14,7 @@ import numpy as np
 
 from sixdof.dynamics import quadcopter as qd
 from sixdof.dynamics.actuators import ActuatorParams, ActuatorState, actuator_init, actuator_step
-from sixdof.dynamics.backend import Array, namespace
+from sixdof.dynamics.backend import Array, namespace, stack
 from sixdof.dynamics.battery import BatteryParams, battery_step, crazyflie_battery, iris_battery
 from sixdof.dynamics.disturbances.wind import (
     WIND_NOISE_SIZE,
@@ -226,8 +226,8 @@ class QuadTask:
             ph = w * t + s.track_phase
             A = params.track_radius
             c = s.waypoints[0]
-            pos = c + xp.stack([A * xp.sin(ph), 0.5 * A * xp.sin(2 * ph), 0.0 * ph])
-            vel = xp.stack([A * w * xp.cos(ph), A * w * xp.cos(2 * ph), 0.0 * ph])
+            pos = c + stack(xp, [A * xp.sin(ph), 0.5 * A * xp.sin(2 * ph), 0.0 * ph])
+            vel = stack(xp, [A * w * xp.cos(ph), A * w * xp.cos(2 * ph), 0.0 * ph])
             return pos, vel
         idx = xp.clip(s.wp_index, 0, N_WAYPOINTS - 1)
         onehot = (xp.arange(N_WAYPOINTS) == idx).astype(s.x.dtype)
@@ -281,14 +281,14 @@ class QuadTask:
         wps = []
         for _ in range(N_WAYPOINTS):
             wps.append(xp.asarray([0.0, 0.0, params.target_height]) + box * (2.0 * smp.uniform(3) - 1.0))
-        waypoints = xp.stack(wps)
+        waypoints = stack(xp, wps)
         if params.mode == "hover":
             waypoints = xp.broadcast_to(waypoints[0], (N_WAYPOINTS, 3)) * 1.0
         track_phase = 2 * math.pi * smp.uniform(1)[0]
         wu = smp.uniform(2)
         speed = params.wind_speed_max * wu[0] * (1.0 if params.wind_on else 0.0)
         direction = 2 * math.pi * wu[1]
-        wind_mean = xp.stack([speed * xp.cos(direction), speed * xp.sin(direction), 0.0 * speed])
+        wind_mean = stack(xp, [speed * xp.cos(direction), speed * xp.sin(direction), 0.0 * speed])
         smp.check_consumed()
         s0 = QuadState(x=xp.zeros(13),
                        motor=None,  # type: ignore[arg-type]  # placeholder: _reference reads no motor; replaced below

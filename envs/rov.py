@@ -31,7 +31,7 @@ import numpy as np
 from sixdof.dynamics import marine
 from sixdof.dynamics import rov as rv
 from sixdof.dynamics.actuators import ActuatorParams, ActuatorState, actuator_init, actuator_step
-from sixdof.dynamics.backend import namespace
+from sixdof.dynamics.backend import namespace, stack
 from sixdof.dynamics.disturbances.current import (
     CURRENT_NOISE_SIZE,
     CurrentParams,
@@ -370,7 +370,7 @@ class ROVTask:
         c, sn = xp.cos(psi), xp.sin(psi)
         dpsi = psi - s.psi_ref
         return xp.concatenate([
-            xp.stack([e_n, e_e, e_d, c * e_n + sn * e_e, -sn * e_n + c * e_e, xp.sin(dpsi), xp.cos(dpsi)]),
+            stack(xp, [e_n, e_e, e_d, c * e_n + sn * e_e, -sn * e_n + c * e_e, xp.sin(dpsi), xp.cos(dpsi)]),
             m[4:10], m[10:13] / marine.GRAVITY, s.prev_action,
         ])
 
@@ -388,9 +388,9 @@ class ROVTask:
         smp.check_consumed()
         # station and initial state
         z0 = params.station_depth + 0.0 * sym[0]
-        station = xp.stack([0.0 * z0, 0.0 * z0, z0])
+        station = stack(xp, [0.0 * z0, 0.0 * z0, z0])
         psi_ref = math.pi * sym[0]
-        p0 = station + xp.stack([params.start_offset * sym[1], params.start_offset * sym[2],
+        p0 = station + stack(xp, [params.start_offset * sym[1], params.start_offset * sym[2],
                                  params.start_depth_offset * sym[3]])
         q0 = euler_to_quat(params.start_tilt * sym[4], params.start_tilt * sym[5],
                            wrap_angle(psi_ref + params.start_heading * sym[6]))
@@ -408,7 +408,7 @@ class ROVTask:
         meas = xp.concatenate([p0, p0[2:3], nu0[0:3], nu0[3:6], f0, psi0[None]])
         thr = actuator_init(params.thruster, xp.zeros(N_THR))
         z = xp.zeros(())
-        s = ROVState(x=x0, thruster=thr, current=cur_s, current_mean=xp.stack([V_mean, beta_mean]), v_c=v_c,
+        s = ROVState(x=x0, thruster=thr, current=cur_s, current_mean=stack(xp, [V_mean, beta_mean]), v_c=v_c,
                      imu=imu_s, usbl=usbl_s, depth=depth_s, dvl=dvl_init(params.dvl), mag=mag_init(params.mag),
                      meas_hist=init_history(meas, params.vehicle, params.dt), station=station,
                      psi_ref=psi_ref, prev_action=xp.zeros(self.action_size), time=z, energy=z, time_in_tolerance=z,

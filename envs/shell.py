@@ -30,6 +30,7 @@ options: ``{"params": ...}`` only; any other key raises a ValueError naming it.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, Callable, Mapping, NamedTuple
 
 import gymnasium as gym
@@ -177,6 +178,17 @@ def _select(cond: Any, a: Any, b: Any) -> Any:
     return a if bool(cond) else b
 
 
+def _clean_info(xp: Any, diverged: Any, v: Any) -> Any:
+    """An info value: 0 where the step diverged, non-finite values mapped as ``nan_to_num`` maps them (numpy
+    scalars with plain float math: np.nan_to_num costs ~25 us per call, ten of them per step)."""
+    if xp is np and np.ndim(v) == 0:
+        if diverged:
+            return np.float64(0.0)
+        f = float(v)
+        return np.float64(f) if math.isfinite(f) else np.float64(np.nan_to_num(f))
+    return xp.where(diverged, 0.0, xp.nan_to_num(v))
+
+
 class _Core:
     """Builds the pure reset/step functions of a task for one backend."""
 
@@ -226,7 +238,7 @@ class _Core:
         obs = xp.where(diverged, state.obs, res.obs)
         reward = xp.where(diverged, self.divergence_reward, xp.where(finite, res.reward, 0.0))
         terminated = xp.logical_and(res.terminated, ~diverged)
-        info = {k: xp.where(diverged, 0.0, xp.nan_to_num(v)) for k, v in res.info.items()}
+        info = {k: _clean_info(xp, diverged, v) for k, v in res.info.items()}
         out = {
             "obs": obs,
             "reward": reward,

@@ -112,7 +112,8 @@ QuadWaypoint-v0:
   train_episode_steps: 100  # 1 s training episodes, bootstrapped at the cut (later waypoints come as new targets)
   eval_every: 10
 ROVStationKeep-v0:
-  # probe (seed 0, 3 M steps, 146 s): best greedy RMSE 0.1997 m against the PID's 0.2161, matched at 2.0 M
+  # probe (seed 0, 3 M steps, 146 s): best greedy RMSE 0.1997 m against the PID's 0.2161, matched at 2.0 M;
+  # seeds 0/1/2, 6 M steps, 205-264 s: 0.1849 / 0.1822 / 0.1832 m (PID 0.2161), matched at 1.3 M steps (50-88 s)
   n_timesteps: 6000000
   num_envs: 1024
   num_steps: 64

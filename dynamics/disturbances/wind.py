@@ -58,7 +58,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sixdof.dynamics.backend import Array, check_array, namespace
+from sixdof.dynamics.backend import Array, check_array, namespace, stack
 from sixdof.dynamics.disturbances.base import DisturbanceFunctions, check_dt, check_noise
 from sixdof.dynamics.params import array_field, params_dataclass, static_field
 
@@ -191,7 +191,7 @@ def turbulence_scales(params: WindParams, altitude: Any = None) -> tuple[Array, 
     L_uv = h_ft / den**1.2 * FT
     sig_w = 0.1 * xp.asarray(params.w20, dtype=float)
     sig_uv = sig_w / den**0.4
-    return xp.stack([sig_uv, sig_uv, sig_w]), xp.stack([L_uv, L_uv, L_w])
+    return stack(xp, [sig_uv, sig_uv, sig_w]), stack(xp, [L_uv, L_uv, L_w])
 
 
 def _p3(xp: Any, x: Array) -> Array:
@@ -208,7 +208,7 @@ def _p3(xp: Any, x: Array) -> Array:
 def _second_order_blocks(xp: Any, th: Array) -> tuple[Array, Array]:
     """Transition and Cholesky factor of Q for the normalised second-order Dryden filter at theta = V dt / L."""
     e = xp.exp(-th)
-    Phi = e * xp.stack([xp.stack([1.0 + th, th]), xp.stack([-th, 1.0 - th])])
+    Phi = e * stack(xp, [stack(xp, [1.0 + th, th]), stack(xp, [-th, 1.0 - th])])
     x = 2.0 * th
     e2 = xp.exp(-x)
     q11 = _p3(xp, x)  # = 1 - e^{-2 th} (1 + 2 th + 2 th^2)
@@ -219,29 +219,29 @@ def _second_order_blocks(xp: Any, th: Array) -> tuple[Array, Array]:
     s21 = xp.where(pos, q12 / xp.where(pos, s11, 1.0), 0.0)
     s22 = xp.sqrt(xp.maximum(q22 - s21 * s21, 0.0))
     z = xp.zeros_like(th)
-    S = xp.stack([xp.stack([s11, z]), xp.stack([s21, s22])])
+    S = stack(xp, [stack(xp, [s11, z]), stack(xp, [s21, s22])])
     return Phi, S
 
 
 def _block_diag5(xp: Any, a: Array, B: Array, C: Array) -> Array:
     z = xp.zeros_like(a)
     z2 = xp.zeros((2,), dtype=B.dtype)
-    r0 = xp.stack([a, z, z, z, z])
+    r0 = stack(xp, [a, z, z, z, z])
     r1 = xp.concatenate([z[None], B[0], z2])
     r2 = xp.concatenate([z[None], B[1], z2])
     r3 = xp.concatenate([z[None], z2, C[0]])
     r4 = xp.concatenate([z[None], z2, C[1]])
-    return xp.stack([r0, r1, r2, r3, r4])
+    return stack(xp, [r0, r1, r2, r3, r4])
 
 
 def _output_matrix(xp: Any, sigma: Array) -> Array:
     z = xp.zeros_like(sigma[0])
     c1, c2 = 0.5, 0.5 * _SQRT3
-    return xp.stack(
+    return stack(xp, 
         [
-            xp.stack([sigma[0], z, z, z, z]),
-            xp.stack([z, c1 * sigma[1], c2 * sigma[1], z, z]),
-            xp.stack([z, z, z, c1 * sigma[2], c2 * sigma[2]]),
+            stack(xp, [sigma[0], z, z, z, z]),
+            stack(xp, [z, c1 * sigma[1], c2 * sigma[1], z, z]),
+            stack(xp, [z, z, z, c1 * sigma[2], c2 * sigma[2]]),
         ]
     )
 
@@ -313,7 +313,7 @@ def mean_wind(params: WindParams) -> Array:
     xp = namespace(params)
     d = xp.asarray(params.direction, dtype=float)
     U = xp.asarray(params.mean_speed, dtype=float)
-    return xp.stack([U * xp.cos(d), U * xp.sin(d), xp.zeros_like(U)])
+    return stack(xp, [U * xp.cos(d), U * xp.sin(d), xp.zeros_like(U)])
 
 
 def gust_velocity(params: WindParams, t: Any) -> Array:
@@ -337,7 +337,7 @@ def _turbulence_rotation(xp: Any, params: WindParams) -> Array:
     d = xp.asarray(params.direction, dtype=float)
     c, s = xp.cos(d), xp.sin(d)
     o, z = xp.ones_like(c), xp.zeros_like(c)
-    return xp.stack([xp.stack([c, -s, z]), xp.stack([s, c, z]), xp.stack([z, z, o])])
+    return stack(xp, [stack(xp, [c, -s, z]), stack(xp, [s, c, z]), stack(xp, [z, z, o])])
 
 
 def wind_velocity(state: WindState, params: WindParams, t: Any, R_turb_to_world: Array | None = None) -> Array:

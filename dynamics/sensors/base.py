@@ -40,7 +40,7 @@ from typing import Any, Callable, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from sixdof.dynamics.backend import Array, check_array, is_jax, is_tracer, namespace
+from sixdof.dynamics.backend import Array, check_array, is_jax, is_tracer, namespace, stack
 from sixdof.dynamics.params import params_dataclass, static_field
 
 __all__ = [
@@ -262,7 +262,7 @@ def channel_step(
     else:
         out, valid, fresh = cs.buffer[0], cs.buffer_flags[0, 0], cs.buffer_flags[0, 1]
         buffer = xp.concatenate([cs.buffer[1:], held[None]], axis=0)
-        buffer_flags = xp.concatenate([cs.buffer_flags[1:], xp.stack([held_valid, fresh_now])[None]], axis=0)
+        buffer_flags = xp.concatenate([cs.buffer_flags[1:], stack(xp, [held_valid, fresh_now])[None]], axis=0)
 
     new = ChannelState(
         t=t + dt,
