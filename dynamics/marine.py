@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from sixdof.dynamics.backend import check_array, namespace
-from sixdof.dynamics.rotations import quat_derivative, quat_normalize, quat_to_rotmat, skew
+from sixdof.dynamics.rotations import cross, quat_derivative, quat_normalize, quat_to_rotmat, skew
 
 Array = Any
 
@@ -146,7 +146,7 @@ def restoring_forces(q: Array, W: Array, B: Array, r_g: Array, r_b: Array) -> Ar
     f_g = W * down_b
     f_b = -B * down_b
     force = f_g + f_b
-    moment = xp.cross(xp.asarray(r_g), f_g) + xp.cross(xp.asarray(r_b), f_b)
+    moment = cross(xp.asarray(r_g), f_g) + cross(xp.asarray(r_b), f_b)
     return -xp.concatenate([force, moment])
 
 
@@ -158,7 +158,7 @@ def current_in_body(q: Array, omega: Array, v_c_n: Array, a_c_n: Array) -> tuple
     xp = namespace(q, omega, v_c_n, a_c_n)
     R = quat_to_rotmat(q)
     v_c_b = R.T @ v_c_n
-    v_c_b_dot = R.T @ a_c_n - xp.cross(omega, v_c_b)
+    v_c_b_dot = R.T @ a_c_n - cross(omega, v_c_b)
     z = xp.zeros(3, dtype=v_c_b.dtype)
     return xp.concatenate([v_c_b, z]), xp.concatenate([v_c_b_dot, z])
 

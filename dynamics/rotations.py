@@ -16,9 +16,12 @@ Sec. 2.2 (Euler angles) and 2.3 (unit quaternions).
 
 from __future__ import annotations
 
+import numpy as np
+
 from sixdof.dynamics.backend import Array, namespace, stack
 
 __all__ = [
+    "cross",
     "skew",
     "quat_multiply",
     "quat_conjugate",
@@ -33,6 +36,15 @@ __all__ = [
     "rotate_inverse",
     "J_quat",
 ]
+
+
+def cross(a: Array, b: Array) -> Array:
+    """a x b for 3-vectors. numpy: the explicit components (the same products and differences np.cross
+    computes, without its ~80 us of axis handling on small arrays); JAX: ``jnp.cross``."""
+    xp = namespace(a, b)
+    if xp is np:
+        return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    return xp.cross(a, b)
 
 
 def skew(v: Array) -> Array:

@@ -38,7 +38,7 @@ import numpy as np
 
 from sixdof.dynamics.backend import Array, check_array, namespace
 from sixdof.dynamics.params import array_field, params_dataclass, require_nonnegative
-from sixdof.dynamics.rotations import quat_to_rotmat
+from sixdof.dynamics.rotations import cross, quat_to_rotmat
 from sixdof.dynamics.sensors.base import (
     constant_size,
     UNIFORM_SIZE,
@@ -241,10 +241,10 @@ def specific_force(
     vd = check_array("v_body_dot", v_body_dot, (3,))
     wd = check_array("omega_body_dot", omega_body_dot, (3,))
     g = check_array("g_world", g_world, (3,))
-    a = vd + xp.cross(w, v)
+    a = vd + cross(w, v)
     if r_imu is not None:
         r = check_array("r_imu", r_imu, (3,))
-        a = a + xp.cross(wd, r) + xp.cross(w, xp.cross(w, r))
+        a = a + cross(wd, r) + cross(w, cross(w, r))
     return a - quat_to_rotmat(q).T @ g
 
 
