@@ -1,8 +1,9 @@
-"""Env steps per second for every registered id: the single ``gymnasium.make`` env (the SB3 path, with
+"""Env steps per second for every registered id: the single ``gymnasium.make`` env on JAX and on numpy (the SB3 path, with
 Gymnasium's default wrappers: TimeLimit, OrderEnforcing, PassiveEnvChecker) and the native JAX vector env
 from ``gymnasium.make_vec`` at N = 1, 64, 1024, 4096, all effects on (sensor noise, actuator lag, disturbances).
 
-Run: ``python -m sixdof.benchmarks.envs [--quick] [--ids QuadHover-v0,...] [--sizes 1,64] [--graph | --graph-only]``.
+Run: ``python -m sixdof.benchmarks.envs [--quick] [--ids QuadHover-v0,...] [--sizes 1,64] [--graph | --graph-only]
+[--compile] [--cpu-devices 2]``.
 
 ``--compare crazyflow`` instead compares QuadHover-v0 with crazyflow 0.4.0's DroneReachPos-v0 (installed by the
 benchmark into ``benchmarks/.crazyflow-venv``, its own venv: crazyflow needs another JAX; run as a subprocess,
@@ -44,8 +45,8 @@ from sixdof.benchmarks.common import fmt_rate, median_rate, print_table
 from sixdof.envs.registration import ENV_IDS
 
 
-def single_rate(env_id: str, repeats: int, min_time: float) -> float:
-    env = gym.make(env_id)
+def single_rate(env_id: str, repeats: int, min_time: float, backend: str = "auto") -> float:
+    env = gym.make(env_id, backend=backend)
     env.reset(seed=0)
     shape = cast(tuple[int, ...], env.action_space.shape)  # a Box
     acts = np.random.default_rng(0).uniform(-1, 1, size=(1000,) + shape).astype(np.float32)
@@ -340,12 +341,14 @@ def main(argv=None) -> None:
         p = task.default_params()
         sub = getattr(p, "substeps", "?")
         dt = getattr(p, "dt", getattr(task, "dt", "?"))
-        row = [env_id, f"{dt} s / {sub}", fmt_rate(single_rate(env_id, repeats, min_time))]
+        row = [env_id, f"{dt} s / {sub}", fmt_rate(single_rate(env_id, repeats, min_time)),
+               fmt_rate(single_rate(env_id, repeats, min_time, backend="numpy"))]
         for n in sizes:
             row.append(fmt_rate(vector_rate(env_id, n, repeats, min_time)))
         rows.append(row)
         print(f"  done {env_id}", flush=True)
-    print_table(["env id", "dt / substeps", "single make"] + [f"make_vec N={n}" for n in sizes], rows)
+    print_table(["env id", "dt / substeps", "single make (JAX)", "single make (numpy)"]
+                + [f"make_vec N={n}" for n in sizes], rows)
     if args.compile:
         print_compile_table(args.ids.split(","))
     if args.graph:
