@@ -15,7 +15,9 @@ Observations are normalised with running mean/variance statistics (updated after
 SB3's VecNormalize). The env reward gets an optional tracking term ``error_cost / (1 + (e / error_scale)^2)`` on
 the error ``e`` that the benchmark scores (:data:`~sixdof.baselines.scenarios.ENV_METRICS`): quadratic near
 the target like the RMSE, with gradient left far from it (the slope peaks at e = error_scale / sqrt 3), and
-positive, so ending an episode early never pays. The sum is scaled by ``reward_scale``.
+positive, so ending an episode early never pays. ``waypoint_bonus`` adds a reward per increase of
+``info["waypoint_index"]`` (waypoint tasks: without it a QuadWaypoint policy learns to hover next to the first
+waypoint, where the tracking error stays small, rather than reach it). The sum is scaled by ``reward_scale``.
 
 Why our own PPO: the env is already a pure JAX function, so a ~300-line trainer on optax keeps rollouts and
 updates in one compiled program; the maintained JAX RL libraries either bring their own env API (brax,
@@ -42,7 +44,7 @@ from typing import Any, Mapping, NamedTuple, cast
 import numpy as np
 
 __all__ = ["PPOJaxConfig", "MLPPolicy", "train_ppo_jax", "save_mlp_policy", "load_mlp_policy", "config_keys",
-           "make_config", "gae_advantages", "plot_curves"]
+           "make_config", "gae_advantages", "waypoint_progress", "plot_curves"]
 
 from sixdof.baselines.mlp_policy import MLPPolicy, ObsStats, load_mlp_policy, save_mlp_policy
 from sixdof.baselines.mlp_policy import _mlp, _normalize  # noqa: F401  (shared with the trainer)
@@ -71,6 +73,7 @@ class PPOJaxConfig:
     reward_scale: float = 1.0
     error_cost: float = 0.0  # extra reward c / (1 + (e / error_scale)^2) on the tracking error e: in (0, c]
     error_scale: float = 1.0  # in the error's unit (ENV_METRICS), e.g. m
+    waypoint_bonus: float = 0.0  # extra reward per increase of info["waypoint_index"] (waypoint tasks; 0: off)
     obs_clip: float = 10.0
     train_episode_steps: int = 0  # > 0: training episodes truncated after this many steps (more starts per
     #                               sample, bootstrapped at the cut, so the objective is unchanged); 0: the env's
@@ -155,6 +158,15 @@ def _update_stats(stats: ObsStats, batch: Any, jnp: Any) -> ObsStats:
     mean = stats.mean + delta * n / total
     m2 = stats.var * stats.count + b_var * n + delta**2 * stats.count * n / total
     return ObsStats(mean, m2 / total, total)
+
+
+def waypoint_progress(waypoint_index: Any, done: Any) -> Any:
+    """(K, N) waypoints reached at each step of a rollout: the increase of ``info["waypoint_index"]`` over the
+    previous step of the same episode (counted from 0 after an episode end; none at the rollout's first step)."""
+    import jax.numpy as jnp
+
+    prev = jnp.concatenate([waypoint_index[:1], jnp.where(done[:-1], 0.0, waypoint_index[:-1])], axis=0)
+    return jnp.maximum(waypoint_index - prev, 0.0)
 
 
 def gae_advantages(rewards: Any, values: Any, next_values: Any, done: Any, gamma: float, lam: float) -> Any:
@@ -249,7 +261,10 @@ def _build(cfg: PPOJaxConfig, venv: Any, eval_venv: Any, error_key: str, n_itera
         v_seq = jnp.concatenate([v[1:], value(ts.params, norm(ro.next_obs))[None]], axis=0)
         v_next = jnp.where(stop, 0.0, jnp.where(done, v_final, v_seq))
         e2 = (jnp.nan_to_num(ro.info[error_key], nan=1e3) / cfg.error_scale) ** 2
-        r = (jnp.nan_to_num(ro.rewards) + cfg.error_cost / (1.0 + e2)) * cfg.reward_scale
+        r = jnp.nan_to_num(ro.rewards) + cfg.error_cost / (1.0 + e2)
+        if cfg.waypoint_bonus:  # static: compiled only when set
+            r = r + cfg.waypoint_bonus * waypoint_progress(ro.info["waypoint_index"], done)
+        r = r * cfg.reward_scale
         adv = gae_advantages(r, v, v_next, done, cfg.gamma, cfg.gae_lambda)
         ret = adv + v
         batch = (norm(ro.obs), u, logp, adv, ret)

@@ -45,6 +45,18 @@ def test_gae_matches_backward_loop_and_limits():
     np.testing.assert_allclose(got1[0], ret0 - v[0], rtol=1e-4, atol=1e-5)
 
 
+def test_waypoint_progress_counts_each_waypoint_once_per_episode():
+    # one env: waypoints reached at steps 2 and 4, the episode ends at step 4, the next one reaches its first
+    # waypoint at step 6; the index restarts at 0 after the end (no credit for the drop, none for the restart)
+    wi = np.array([0, 0, 1, 1, 2, 0, 1], float)[:, None]
+    done = np.array([0, 0, 0, 0, 1, 0, 0], bool)[:, None]
+    got = np.asarray(ppo_jax.waypoint_progress(wi, done))[:, 0]
+    np.testing.assert_array_equal(got, [0, 0, 1, 0, 1, 0, 1])
+    # a rollout that starts mid-episode at index 2 gives no credit for the waypoints reached before it
+    np.testing.assert_array_equal(np.asarray(ppo_jax.waypoint_progress(np.array([[2.0], [2.0], [3.0]]),
+                                                                       np.zeros((3, 1), bool)))[:, 0], [0, 0, 1])
+
+
 def test_config_errors_name_the_value():
     with pytest.raises(ValueError, match="unknown ppo-jax hyperparameter.*'n_step'"):
         ppo_jax.make_config({"n_step": 3})

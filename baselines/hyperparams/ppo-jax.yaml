@@ -93,10 +93,14 @@ QuadTrack-v0:
   train_episode_steps: 100  # as QuadHover: 1 s training episodes, bootstrapped at the cut
   eval_every: 10
 QuadWaypoint-v0:
-  # the QuadTrack recipe (1 s bootstrapped training episodes); seeds 0/1/2, 8 M steps, 111-149 s: best greedy RMSE
-  # 0.207 / 0.228 / 0.229 m against the PID's 0.811 on the same 16 episodes, matched at 2.0-2.6 M steps (33-64 s);
-  # the eval RMSE is not monotonic (0.285 -> 0.56 m at 3.3-4 M in a 4 M probe), best_policy keeps the lowest
-  n_timesteps: 8000000
+  # Without waypoint_bonus this recipe (the QuadTrack one) games the metric: seeds 0/1/2 at 8 M steps reached
+  # 0.207 / 0.228 / 0.229 m "RMSE" against the PID's 0.811 by hovering ~0.2 m from the first waypoint and never
+  # entering its 0.15 m radius (0 % success vs the PID's 100 %): the next waypoint is 1-2 m away, so staying put
+  # earns ~0.7 reward per step for 15 s (return 1000-1100 vs the PID's 65). waypoint_bonus 30 per waypoint
+  # reached (a trainer-side reward term) removes that: probe seed 0, 4 M steps, 68 s: 0.723 m in training eval,
+  # benchmark nominal 0.727 +- 0.167 m, 100 % success (PID 0.816, 100 %)
+  # seeds 0/1/2, 6 M steps, 65-81 s: 0.423 / 0.432 / 0.444 m (PID 0.811), matched at 2.6 M steps (31-47 s)
+  n_timesteps: 6000000
   num_envs: 2048
   num_steps: 32
   update_epochs: 4
@@ -109,11 +113,14 @@ QuadWaypoint-v0:
   log_std_init: -0.5
   action_bias: -0.11  # hover: a_i = 2 (w_hover / w_max)^2 - 1
   reward_scale: 0.1
+  waypoint_bonus: 30.0  # ~ the discounted value of hovering on (0.7 / (1 - gamma)): reaching must pay more
   train_episode_steps: 100  # 1 s training episodes, bootstrapped at the cut (later waypoints come as new targets)
   eval_every: 10
 ROVStationKeep-v0:
   # probe (seed 0, 3 M steps, 146 s): best greedy RMSE 0.1997 m against the PID's 0.2161, matched at 2.0 M;
   # seeds 0/1/2, 6 M steps, 205-264 s: 0.1849 / 0.1822 / 0.1832 m (PID 0.2161), matched at 1.3 M steps (50-88 s)
+  # Benchmark (seeds 0-15): RMSE 0.78-0.91 x the PID in every scenario, but ~8x the thruster energy (effort 0.19
+  # vs 0.002 nominal: no power cost shapes it beyond the env's 0.1 P / P_max) and lower success under current
   n_timesteps: 6000000
   num_envs: 1024
   num_steps: 64
@@ -132,7 +139,11 @@ ROVStationKeep-v0:
   eval_every: 10
 AUVWaypoint-v0:
   # probe (seed 0, 3 M steps, 138 s): best greedy cross-track RMSE 2.61 m against the PID's 2.52 (10.4 m at
-  # 0.66 M, 4.1 at 2.0 M, 2.64 at 2.6 M); full 150 s training episodes
+  # 0.66 M, 4.1 at 2.0 M, 2.64 at 2.6 M); full 150 s training episodes. Seeds 0/1/2, 8 M steps, 240-369 s:
+  # 2.197 / 2.275 / 1.555 m (PID 2.525), matched at 2.6 / 5.9 / 2.6 M steps; the eval RMSE is noisy and drifts
+  # up again late in seeds 0-1 (2.7 m at 8 M for seed 0), best_policy keeps the lowest. Benchmark (seeds 0-15,
+  # nominal): 2.225 / 2.299 / 1.696 m vs PID 2.229, all 100 % success: seed 1 is 3 % worse there (the in-training
+  # eval picks the best of 13 evals on its own 16 episodes); under current / noise_lag seeds 0-1 lose success
   n_timesteps: 8000000
   num_envs: 1024
   num_steps: 64
