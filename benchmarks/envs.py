@@ -333,8 +333,8 @@ def main(argv=None) -> None:
         print_graph(args.ids.split(","), sizes)
         return
     print(f"# env steps/s (median of {repeats}); {platform.machine()}, {os.cpu_count()} CPUs, "
-          f"jax {jax.__version__} on {jax.default_backend()} ({len(jax.local_devices())} device(s): vector envs "
-          f"shard over all), x64={cast(Any, jax.config).jax_enable_x64}")
+          f"jax {jax.__version__} on {jax.default_backend()} ({len(jax.local_devices())} device(s); vector envs "
+          f"unsharded), x64={cast(Any, jax.config).jax_enable_x64}")
     rows = []
     for env_id in args.ids.split(","):
         task = cast(Any, gym.make(env_id).unwrapped).task

@@ -4,7 +4,8 @@ XLA runs a jitted computation on one device, and on a CPU one device executes it
 vector env's step (a few hundred small fused kernels over the batch) used one core of this project's 2-core
 machine. With ``num_shards = d`` the batch is split into d equal shards (``jax.shard_map`` over a 1-D mesh of
 d devices) and every shard runs the whole step, autoreset included, on its own device, with no communication
-between shards. Each sub-env keeps its own key stream, so the result equals the unsharded env's (to float
+between shards. Measured on the 2-core CPU it does not pay (two host devices: 0.27x-0.64x of one), so it is
+opt-in (``num_shards=None`` means 1). Each sub-env keeps its own key stream, so the result equals the unsharded env's (to float
 rounding of a different fusion; float64: exact in the tests).
 
 JAX shows one CPU device unless told otherwise before its backend starts: call :func:`use_cpu_devices` (or
@@ -53,11 +54,13 @@ def use_cpu_devices(n: int) -> None:
 
 
 def resolve_shards(num_envs: int, num_shards: int | None) -> int:
-    """The number of shards for a batch of ``num_envs``: ``num_shards`` checked, or (None) every local device of
-    the default backend when there are several and they divide the batch, else 1."""
+    """The number of shards for a batch of ``num_envs``: ``num_shards`` checked; None = 1 (sharding is opt-in:
+    on this project's 2-core CPU two host devices ran the QuadHover vector env at 0.27x (N = 1024) and 0.64x
+    (N = 4096) of one, ``python -m sixdof.benchmarks.envs --compare crazyflow --cpu-devices 2``; on several
+    GPUs it is unmeasured)."""
     devices = len(jax.local_devices())
     if num_shards is None:
-        return devices if devices > 1 and num_envs % devices == 0 else 1
+        return 1
     if isinstance(num_shards, bool) or not isinstance(num_shards, (int, np.integer)) or num_shards < 1:
         raise ValueError(f"num_shards must be an int >= 1, got {num_shards!r}")
     if num_shards > devices:

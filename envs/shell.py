@@ -646,8 +646,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
     default: the step after an episode end resets that sub-env and returns its first observation) or
     ``SAME_STEP`` (reset within the ending step; the last observation is in ``info["final_obs"]``).
     Episodes are truncated after ``max_episode_steps`` (inside the batched call) and on divergence.
-    ``num_shards``: split the batch over that many local devices (:mod:`sixdof.envs.sharding`; default: all of
-    them when JAX has several and they divide ``num_envs``, else 1). On a CPU, JAX has one device unless
+    ``num_shards``: split the batch over that many local devices (:mod:`sixdof.envs.sharding`; default 1: on
+    the 2-core CPU two host devices were slower than one). On a CPU, JAX has one device unless
     :func:`sixdof.envs.sharding.use_cpu_devices` was called before its first computation.
     """
 

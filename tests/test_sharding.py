@@ -76,8 +76,7 @@ def test_shard_count_errors_name_the_values():
         gym.make_vec("QuadHover-v0", 4 * (have + 1), vectorization_mode="vector_entry_point", num_shards=have + 1)
     with pytest.raises(ValueError, match="num_shards must be an int >= 1, got 0"):
         resolve_shards(4, 0)
-    if have == 1:
-        assert resolve_shards(5, None) == 1
+    assert resolve_shards(4 * have, None) == 1  # opt-in: the default is one shard
     with pytest.raises(ValueError, match="got -1"):
         use_cpu_devices(-1)
     jax.numpy.zeros(1).block_until_ready()  # the backend runs now
