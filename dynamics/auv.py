@@ -86,6 +86,7 @@ import numpy as np
 from sixdof.dynamics import marine
 from sixdof.dynamics.backend import namespace, stack
 from sixdof.dynamics.effects import make_effects
+from sixdof.dynamics.rotations import cross
 from sixdof.dynamics.marine_effects import (
     AUV_EFFECTS,
     apply_actuator_effects,
@@ -475,8 +476,8 @@ def munk_coupling(M_A: Array, nu_r: Array) -> Array:
     v, w = nu_r[:3], nu_r[3:]
     a = M[:3, :3] @ v + M[:3, 3:] @ w
     zero = xp.zeros_like(v[0])
-    force = _cross(xp, stack(xp, [zero, w[1], w[2]]), a)
-    moment = _cross(xp, v, a)
+    force = cross(stack(xp, [zero, w[1], w[2]]), a)
+    moment = cross(v, a)
     return xp.concatenate([force, stack(xp, [zero, moment[1], moment[2]])])
 
 
@@ -499,19 +500,14 @@ def _norm(*c: Array) -> Array:
     return xp.sqrt(sum(ci * ci for ci in c) + _EPS_SPEED**2)
 
 
-def _cross(xp: Any, a: Array, b: Array) -> Array:
-    """a x b for 3-vectors (explicit components: much cheaper than np.cross on small arrays)."""
-    return stack(xp, [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
 def _wrench(xp: Any, r: Array, F: Array) -> Array:
     """[F; r x F] for a force F [N] applied at r [m] (body)."""
-    return xp.concatenate([F, _cross(xp, r, F)])
+    return xp.concatenate([F, cross(r, F)])
 
 
 def _local_velocity(xp: Any, nu_r: Array, r: Array) -> Array:
     """Velocity of the body point r relative to the water: v_r + omega x r [m/s]."""
-    return nu_r[:3] + _cross(xp, nu_r[3:], r)
+    return nu_r[:3] + cross(nu_r[3:], r)
 
 
 def _fin_force(u_f: Array, c_f: Array, delta: Array, area: Array, params: AUVParams,

@@ -78,7 +78,7 @@ from sixdof.dynamics.params import (
     require_spd,
     static_field,
 )
-from sixdof.dynamics.rotations import euler_to_quat, quat_normalize
+from sixdof.dynamics.rotations import cross, euler_to_quat, quat_normalize
 
 
 __all__ = [
@@ -321,15 +321,11 @@ def _rotmat(xp, q: Array) -> Array:
     return xp.reshape(stack(xp, entries), (3, 3))
 
 
-def _cross(xp, a: Array, b: Array) -> Array:
-    return stack(xp, [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
 def _quat_dot(xp, q: Array, om: Array) -> Array:
     """q_dot = 1/2 q ⊗ [0, omega] = T(q) omega (Fossen eq. 2.78)."""
     w, a, b, c = q[0], q[1], q[2], q[3]
     p, r, s = om[0], om[1], om[2]
-    return 0.5 * stack(xp, 
+    return 0.5 * stack(xp,
         [-a * p - b * r - c * s, w * p - c * r + b * s, c * p + w * r - a * s, -b * p + a * r + w * s]
     )
 
@@ -446,7 +442,7 @@ def _derivative(
     v_dot = f_world / params.mass + gvec
     J = xp.asarray(params.inertia)
     h_rotor = params.J_r * xp.sum(_spin(xp, params) * wc)
-    torque = wrench[1:] - _cross(xp, om, J @ om) + _gyro(xp, om, h_rotor)
+    torque = wrench[1:] - cross(om, J @ om) + _gyro(xp, om, h_rotor)
     if tau_eff is not None:
         torque = torque + tau_eff
     if tau_ext_body is not None:

@@ -16,8 +16,6 @@ Sec. 2.2 (Euler angles) and 2.3 (unit quaternions).
 
 from __future__ import annotations
 
-import numpy as np
-
 from sixdof.dynamics.backend import Array, namespace, stack
 
 __all__ = [
@@ -39,19 +37,17 @@ __all__ = [
 
 
 def cross(a: Array, b: Array) -> Array:
-    """a x b for 3-vectors. numpy: the explicit components (the same products and differences np.cross
-    computes, without its ~80 us of axis handling on small arrays); JAX: ``jnp.cross``."""
+    """a x b for 3-vectors, written out by components (on numpy about 10x cheaper than np.cross, which spends
+    ~80 us on axis handling for a 3-vector; the same products and differences)."""
     xp = namespace(a, b)
-    if xp is np:
-        return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-    return xp.cross(a, b)
+    return stack(xp, [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def skew(v: Array) -> Array:
     """Skew-symmetric cross-product matrix S(v) with S(v) w = v x w (Fossen eq. 2.8)."""
     xp = namespace(v)
     z = xp.zeros_like(v[0])
-    return stack(xp, 
+    return stack(xp,
         [
             stack(xp, [z, -v[2], v[1]]),
             stack(xp, [v[2], z, -v[0]]),
@@ -65,7 +61,7 @@ def quat_multiply(a: Array, b: Array) -> Array:
     xp = namespace(a, b)
     aw, ax, ay, az = a[0], a[1], a[2], a[3]
     bw, bx, by, bz = b[0], b[1], b[2], b[3]
-    return stack(xp, 
+    return stack(xp,
         [
             aw * bw - ax * bx - ay * by - az * bz,
             aw * bx + ax * bw + ay * bz - az * by,
@@ -90,7 +86,7 @@ def quat_to_rotmat(q: Array) -> Array:
     """Rotation matrix R(q) (body -> world) of a unit quaternion (Fossen eq. 2.72)."""
     xp = namespace(q)
     w, x, y, z = q[0], q[1], q[2], q[3]
-    return stack(xp, 
+    return stack(xp,
         [
             stack(xp, [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)]),
             stack(xp, [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)]),
@@ -103,7 +99,7 @@ def quat_rate_matrix(q: Array) -> Array:
     """T(q) (4x3) with q_dot = T(q) omega_body (Fossen eq. 2.78)."""
     xp = namespace(q)
     w, x, y, z = q[0], q[1], q[2], q[3]
-    return 0.5 * stack(xp, 
+    return 0.5 * stack(xp,
         [
             stack(xp, [-x, -y, -z]),
             stack(xp, [w, -z, y]),
@@ -124,7 +120,7 @@ def euler_to_quat(phi: Array, theta: Array, psi: Array) -> Array:
     cr, sr = xp.cos(phi / 2), xp.sin(phi / 2)
     cp, sp = xp.cos(theta / 2), xp.sin(theta / 2)
     cy, sy = xp.cos(psi / 2), xp.sin(psi / 2)
-    return stack(xp, 
+    return stack(xp,
         [
             cr * cp * cy + sr * sp * sy,
             sr * cp * cy - cr * sp * sy,

@@ -237,7 +237,7 @@ def _block_diag5(xp: Any, a: Array, B: Array, C: Array) -> Array:
 def _output_matrix(xp: Any, sigma: Array) -> Array:
     z = xp.zeros_like(sigma[0])
     c1, c2 = 0.5, 0.5 * _SQRT3
-    return stack(xp, 
+    return stack(xp,
         [
             stack(xp, [sigma[0], z, z, z, z]),
             stack(xp, [z, c1 * sigma[1], c2 * sigma[1], z, z]),
