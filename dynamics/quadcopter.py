@@ -62,6 +62,7 @@ from sixdof.dynamics.mixer import (
 )
 from sixdof.dynamics.quad_effects import (
     QUAD_EFFECTS,
+    THRUST_STAGE,
     WRENCH_STAGE,
     _effect_wrench,
     _thrust_scale,
@@ -78,7 +79,7 @@ from sixdof.dynamics.params import (
     require_spd,
     static_field,
 )
-from sixdof.dynamics.rotations import cross, euler_to_quat, quat_normalize
+from sixdof.dynamics.rotations import euler_to_quat, quat_normalize
 
 
 __all__ = [
@@ -310,36 +311,44 @@ def _spin(xp, params: QuadParams) -> Array:
     return xp.asarray(np.asarray(params.spin, dtype=np.float64))
 
 
-def _rotmat(xp, q: Array) -> Array:
-    """R(q) body -> world (Fossen eq. 2.72), one stack (same formula as rotations.quat_to_rotmat)."""
-    w, a, b, c = q[0], q[1], q[2], q[3]
-    entries = [
+# The model is written on components (tuples of scalars per vehicle): under ``jax.vmap`` every component is one
+# contiguous (N,) array, so the batched step is a few wide elementwise kernels instead of many stacks,
+# concatenations and strided 3-vector slices (2x faster physics at N = 4096, ``benchmarks/physics.py``).
+Vec = tuple  # tuple of scalar (or batched (N,)) arrays: the components of a vector
+
+
+def _components(a: Array, n: int) -> Vec:
+    return tuple(a[i] for i in range(n))
+
+
+def _rotmat(q: Vec) -> Vec:
+    """R(q) body -> world (Fossen eq. 2.72) as 9 entries, row-major (same formula as rotations.quat_to_rotmat)."""
+    w, a, b, c = q
+    return (
         1 - 2 * (b * b + c * c), 2 * (a * b - c * w), 2 * (a * c + b * w),
         2 * (a * b + c * w), 1 - 2 * (a * a + c * c), 2 * (b * c - a * w),
         2 * (a * c - b * w), 2 * (b * c + a * w), 1 - 2 * (a * a + b * b),
-    ]
-    return xp.reshape(stack(xp, entries), (3, 3))
-
-
-def _quat_dot(xp, q: Array, om: Array) -> Array:
-    """q_dot = 1/2 q ⊗ [0, omega] = T(q) omega (Fossen eq. 2.78)."""
-    w, a, b, c = q[0], q[1], q[2], q[3]
-    p, r, s = om[0], om[1], om[2]
-    return 0.5 * stack(xp,
-        [-a * p - b * r - c * s, w * p - c * r + b * s, c * p + w * r - a * s, -b * p + a * r + w * s]
     )
 
 
-def _drag_body(xp, vb: Array, wsum: Array, params: QuadParams, sigma: Array) -> Array:
-    k_xy, k_z = params.k_drag_xy, params.k_drag_z
-    rotor = -wsum * stack(xp, [k_xy * vb[0], k_xy * vb[1], k_z * vb[2]])
-    body = -xp.asarray(params.body_drag) * xp.abs(vb) * vb
-    return sigma * (rotor + body)
+def _quat_dot(q: Vec, om: Vec) -> Vec:
+    """q_dot = 1/2 q ⊗ [0, omega] = T(q) omega (Fossen eq. 2.78)."""
+    w, a, b, c = q
+    p, r, s = om
+    return (0.5 * (-a * p - b * r - c * s), 0.5 * (w * p - c * r + b * s), 0.5 * (c * p + w * r - a * s),
+            0.5 * (-b * p + a * r + w * s))
 
 
-def _gyro(xp, om: Array, h: Array) -> Array:
+def _drag_body(xp, vb: Vec, wsum: Array, params: QuadParams, sigma: Array) -> Vec:
+    """sigma (-sum(w) [k_xy v_x, k_xy v_y, k_z v_z] - c_body ⊙ |v| ⊙ v) [N, FLU] of the air-relative v_b."""
+    k = (params.k_drag_xy, params.k_drag_xy, params.k_drag_z)
+    cb = xp.asarray(params.body_drag)
+    return tuple(sigma * (-wsum * (k[i] * vb[i]) + (-cb[i]) * xp.abs(vb[i]) * vb[i]) for i in range(3))
+
+
+def _gyro(om: Vec, h: Array) -> Vec:
     """-omega x [0, 0, h] for rotor angular momentum h [N m s] along +z_b."""
-    return stack(xp, [-h * om[1], h * om[0], 0.0 * h])
+    return (-h * om[1], h * om[0], 0.0 * h)
 
 
 def hover_rotor_speed(params: QuadParams, altitude: Array = 0.0) -> Array:
@@ -366,7 +375,8 @@ def drag_force_body(v_rel_body: Array, w: Array, params: QuadParams, altitude: A
     vb = check_array("v_rel_body", v_rel_body, (3,))
     w = check_array("w", w, (4,))
     xp = namespace(vb, w, params, altitude)
-    return _drag_body(xp, vb, xp.sum(xp.maximum(w, 0.0)), params, _sigma(params, altitude))
+    return stack(xp, _drag_body(xp, _components(vb, 3), xp.sum(xp.maximum(w, 0.0)), params,
+                                _sigma(params, altitude)))
 
 
 def gyroscopic_torque(omega: Array, w: Array, params: QuadParams) -> Array:
@@ -374,7 +384,7 @@ def gyroscopic_torque(omega: Array, w: Array, params: QuadParams) -> Array:
     om = check_array("omega", omega, (3,))
     w = check_array("w", w, (4,))
     xp = namespace(om, w, params)
-    return _gyro(xp, om, params.J_r * xp.sum(_spin(xp, params) * xp.maximum(w, 0.0)))
+    return stack(xp, _gyro(_components(om, 3), params.J_r * xp.sum(_spin(xp, params) * xp.maximum(w, 0.0))))
 
 
 def _lu3(J: Array) -> tuple:
@@ -390,65 +400,85 @@ def _lu3(J: Array) -> tuple:
     return a00, a01, a02, l10, l20, u11, u12, l21, u22
 
 
-def _lu3_solve(xp, lu: tuple, b: Array) -> Array:
+def _lu3_solve(lu: tuple, b: Vec) -> Vec:
     """x with J x = b from the factors of :func:`_lu3` (forward, then back substitution)."""
     a00, a01, a02, l10, l20, u11, u12, l21, u22 = lu
     y1 = b[1] - l10 * b[0]
     x2 = ((b[2] - l20 * b[0]) - l21 * y1) / u22
     x1 = (y1 - u12 * x2) / u11
     x0 = (b[0] - a02 * x2 - a01 * x1) / a00
-    return stack(xp, [x0, x1, x2])
+    return x0, x1, x2
 
 
-def _derivative(
-    x: Array,
-    w: Array,
-    params: QuadParams,
-    A: Array,
-    J_lu: tuple,
-    wind_world: Array | None,
-    f_ext_world: Array | None,
-    tau_ext_body: Array | None,
-    vbat: Array | None,
-    xp: Any,
-) -> Array:
-    """Unchecked state derivative; ``A`` = allocation_matrix(params), ``J_lu`` = _lu3(inertia), ``xp`` the
-    array namespace. Effects in ``params.effects`` are applied here (only the keys present)."""
-    v = x[3:6]
-    q = x[6:10]
-    om = x[10:13]
-    R = _rotmat(xp, q)
-    sigma = _sigma(params, params.ground_altitude + x[2])
-    wc = xp.maximum(w, 0.0)
-    w2 = wc * wc
-    scale = _thrust_scale(xp, x, params, vbat)  # thrust-stage effects: factor on each rotor's w^2
-    if scale is not None:
-        w2 = scale * w2
-    wrench = sigma * (A @ w2)
-    v_rel = v if wind_world is None else v - wind_world
-    vb = R.T @ v_rel
-    f_body = _drag_body(xp, vb, xp.sum(wc), params, sigma)
+class _Held:
+    """What stays constant over one :func:`quad_step` call (zero-order hold): inputs and their derived terms."""
+
+    def __init__(self, xp: Any, w: Array, params: QuadParams, wind_world: Array | None, f_ext_world: Array | None,
+                 tau_ext_body: Array | None, vbat: Array | None):
+        self.A = allocation_matrix(params)
+        self.J = xp.asarray(params.inertia)
+        self.J_lu = _lu3(self.J)
+        wc = xp.maximum(w, 0.0)
+        self.w2 = wc * wc
+        # without thrust-stage effects A w^2 does not depend on the state: once per call, not per RK4 stage
+        self.Aw2 = None if has_stage(params, THRUST_STAGE) else _components(self.A @ self.w2, 4)
+        self.wsum = xp.sum(wc)
+        self.h_rotor = params.J_r * xp.sum(_spin(xp, params) * wc)
+        self.wind = None if wind_world is None else _components(wind_world, 3)
+        self.f_ext = None if f_ext_world is None else _components(f_ext_world, 3)
+        self.tau_ext = None if tau_ext_body is None else _components(tau_ext_body, 3)
+        self.vbat = vbat
+        self.effects = bool(getattr(params, "effects", None))
+
+
+def _matvec(xp: Any, M: Any, u: Vec, transpose: bool = False) -> Vec:
+    """M u (or M^T u) for a 3x3 ``M`` given as an array or as 9 row-major entries. numpy: one BLAS matmul, the
+    rounding of the vector formulation the trajectories in tests/data were pinned with (BLAS fuses
+    multiply-adds); otherwise written out, so a batch stays elementwise."""
+    if xp is np:
+        m = np.reshape(np.array(M), (3, 3))
+        return tuple((m.T if transpose else m) @ np.array(u))
+    if not isinstance(M, tuple):
+        M = tuple(M[i, j] for i in range(3) for j in range(3))
+    if transpose:
+        return tuple(M[i] * u[0] + M[3 + i] * u[1] + M[6 + i] * u[2] for i in range(3))
+    return tuple(M[3 * i] * u[0] + M[3 * i + 1] * u[1] + M[3 * i + 2] * u[2] for i in range(3))
+
+
+def _add(a: Vec, b: Any) -> Vec:
+    return a if b is None else tuple(a[i] + b[i] for i in range(len(a)))
+
+
+def _derivative(s: Vec, held: _Held, params: QuadParams, xp: Any) -> Vec:
+    """Unchecked state derivative on components (13-tuple in, 13-tuple out); ``held`` = the inputs of this
+    step. Effects in ``params.effects`` are applied here (only the keys present)."""
+    v, q, om = s[3:6], s[6:10], s[10:13]
+    R = _rotmat(q)
+    sigma = _sigma(params, params.ground_altitude + s[2])
+    x = stack(xp, list(s)) if held.effects else None  # the (13,) state the effect terms take
+    w2, Aw2 = held.w2, held.Aw2
+    if Aw2 is None:
+        scale = _thrust_scale(xp, x, params, held.vbat)  # thrust-stage effects: factor on each rotor's w^2
+        w2 = w2 if scale is None else scale * w2
+        Aw2 = _components(held.A @ w2, 4)
+    T, tx, ty, tz = (sigma * a for a in Aw2)
+    u = v if held.wind is None else tuple(v[i] - held.wind[i] for i in range(3))
+    vb = _matvec(xp, R, u, transpose=True)  # R^T (v - v_wind)
+    f_body = _drag_body(xp, vb, held.wsum, params, sigma)
     fw_eff = tau_eff = None
     if has_stage(params, WRENCH_STAGE):  # wrench-stage effects
-        fw_eff, fb_eff, tau_eff = _effect_wrench(xp, x, (sigma * params.k_T) * w2, vb, params)
-        if fb_eff is not None:
-            f_body = f_body + fb_eff
-    f_world = R @ f_body + R[:, 2] * wrench[0]
-    if fw_eff is not None:
-        f_world = f_world + fw_eff
-    if f_ext_world is not None:
-        f_world = f_world + f_ext_world
-    gvec = xp.asarray(np.array([0.0, 0.0, -1.0])) * params.gravity
-    v_dot = f_world / params.mass + gvec
-    J = xp.asarray(params.inertia)
-    h_rotor = params.J_r * xp.sum(_spin(xp, params) * wc)
-    torque = wrench[1:] - cross(om, J @ om) + _gyro(xp, om, h_rotor)
-    if tau_eff is not None:
-        torque = torque + tau_eff
-    if tau_ext_body is not None:
-        torque = torque + tau_ext_body
-    om_dot = _lu3_solve(xp, J_lu, torque)
-    return xp.concatenate([v, v_dot, _quat_dot(xp, q, om), om_dot])
+        fw_eff, fb_eff, tau_eff = _effect_wrench(xp, x, (sigma * params.k_T) * w2, stack(xp, list(vb)), params)
+        f_body = _add(f_body, fb_eff)
+    f_world = tuple(f + R[3 * i + 2] * T for i, f in enumerate(_matvec(xp, R, f_body)))
+    f_world = _add(_add(f_world, fw_eff), held.f_ext)
+    m, g = params.mass, params.gravity
+    v_dot = (f_world[0] / m, f_world[1] / m, f_world[2] / m - g)
+    Jom = _matvec(xp, held.J, om)
+    om_x_Jom = (om[1] * Jom[2] - om[2] * Jom[1], om[2] * Jom[0] - om[0] * Jom[2], om[0] * Jom[1] - om[1] * Jom[0])
+    gyro = _gyro(om, held.h_rotor)
+    torque = tuple(tau - c + gy for tau, c, gy in zip((tx, ty, tz), om_x_Jom, gyro))
+    torque = _add(_add(torque, tau_eff), held.tau_ext)
+    return v + v_dot + _quat_dot(q, om) + _lu3_solve(held.J_lu, torque)
 
 
 def _check_inputs(x, w, wind_world, f_ext_world, tau_ext_body, vbat=None):
@@ -482,15 +512,21 @@ def quad_derivative(
     """
     x, w, wind_world, f_ext_world, tau_ext_body, vbat = _check_inputs(x, w, wind_world, f_ext_world, tau_ext_body, vbat)
     xp = namespace(x, w, params, wind_world, f_ext_world, tau_ext_body, vbat)
-    J_lu = _lu3(xp.asarray(params.inertia))
-    return _derivative(x, w, params, allocation_matrix(params), J_lu, wind_world, f_ext_world, tau_ext_body,
-                       vbat, xp)
+    held = _Held(xp, w, params, wind_world, f_ext_world, tau_ext_body, vbat)
+    return stack(xp, list(_derivative(_components(x, STATE_SIZE), held, params, xp)))
 
 
 def normalize_state(x: Array) -> Array:
     """Renormalise the quaternion at indices 6:10 (applied after every integration step)."""
     xp = namespace(x)
     return xp.concatenate([x[:6], quat_normalize(x[6:10]), x[10:]])
+
+
+def _normalize_components(s: Vec) -> Vec:
+    """:func:`normalize_state` on components (q / sqrt(q . q))."""
+    xp = namespace(*s)
+    n = xp.sqrt(s[6] * s[6] + s[7] * s[7] + s[8] * s[8] + s[9] * s[9])
+    return s[:6] + tuple(c / n for c in s[6:10]) + s[10:]
 
 
 def quad_step(
@@ -508,19 +544,18 @@ def quad_step(
     """Advance the state by ``dt`` [s] with inputs held constant (zero-order hold).
 
     ``substeps`` equal steps of ``method`` ("rk4" default, or "euler"), the quaternion renormalised after each.
-    Arguments as in :func:`quad_derivative`; the allocation and the LU factors of J are
-    computed once per call.
+    Arguments as in :func:`quad_derivative`; the allocation, the LU factors of J and (without thrust-stage
+    effects) A w^2 are computed once per call.
     """
     x, w, wind_world, f_ext_world, tau_ext_body, vbat = _check_inputs(x, w, wind_world, f_ext_world, tau_ext_body, vbat)
     dt = check_array("dt", dt, ())
     if not is_tracer(dt) and not float(dt) > 0.0:
         raise ValueError(f"dt must be positive [s], got {float(dt):g}")
     xp = namespace(x, w, params, dt, wind_world, f_ext_world, tau_ext_body, vbat)
-    J_lu = _lu3(xp.asarray(params.inertia))
-    return integrate(
-        _derivative, x, dt, w, params, allocation_matrix(params), J_lu, wind_world, f_ext_world, tau_ext_body,
-        vbat, xp, substeps=substeps, method=method, normalize=normalize_state,
-    )
+    held = _Held(xp, w, params, wind_world, f_ext_world, tau_ext_body, vbat)
+    s = integrate(_derivative, _components(x, STATE_SIZE), dt, held, params, xp, substeps=substeps, method=method,
+                  normalize=_normalize_components)
+    return stack(xp, list(s))
 
 
 def crazyflie_pwm_to_speed(pwm: Array) -> Array:

@@ -478,8 +478,42 @@ def test_closed_form_inertia_solve_matches_linalg():
     for J in (np.asarray(qc.crazyflie().inertia), np.asarray(qc.iris().inertia)):
         lu = qc._lu3(J)
         for b in rng.standard_normal((200, 3)) * 1e-4:
-            np.testing.assert_allclose(qc._lu3_solve(np, lu, b), np.linalg.solve(J, b), rtol=1e-14, atol=1e-20)
+            np.testing.assert_allclose(qc._lu3_solve(lu, tuple(b)), np.linalg.solve(J, b), rtol=1e-14, atol=1e-20)
     M = rng.standard_normal((3, 3))
     J = M @ M.T + 0.5 * np.eye(3)  # general SPD
     b = rng.standard_normal(3)
-    np.testing.assert_allclose(qc._lu3_solve(np, qc._lu3(J), b), np.linalg.solve(J, b), rtol=1e-12)
+    np.testing.assert_allclose(qc._lu3_solve(qc._lu3(J), tuple(b)), np.linalg.solve(J, b), rtol=1e-12)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "jax"])
+def test_component_derivative_equals_the_matrix_equations(backend):
+    """The model is written on components (for batching); it must equal the Newton-Euler equations written
+    with matrices (module docstring), here for a general SPD inertia, drag, wind and an external wrench."""
+    rng = np.random.default_rng(11)
+    M = rng.standard_normal((3, 3)) * 3e-6
+    J = M @ M.T + np.diag([1.4e-5, 1.4e-5, 2.2e-5])
+    p = qc.crazyflie(inertia=J, body_drag=[0.002, 0.003, 0.004], isa_density=True, ground_altitude=800.0)
+    for _ in range(20):
+        q = rng.standard_normal(4)
+        x = np.concatenate([rng.standard_normal(3), rng.standard_normal(3), q / np.linalg.norm(q), 3 * rng.standard_normal(3)])
+        w = float(qc.hover_rotor_speed(p)) * (1 + 0.3 * rng.standard_normal(4))
+        wind, f_ext, tau_ext = rng.standard_normal(3), 1e-2 * rng.standard_normal(3), 1e-5 * rng.standard_normal(3)
+        R = quat_to_rotmat(x[6:10])
+        sigma = float(qc.density_ratio(p.ground_altitude + x[2]))
+        wc = np.maximum(w, 0.0)
+        wrench = sigma * (np.asarray(qc.allocation_matrix(p)) @ wc**2)
+        vb = R.T @ (x[3:6] - wind)
+        kd = np.array([p.k_drag_xy, p.k_drag_xy, p.k_drag_z])
+        f_body = sigma * (-wc.sum() * kd * vb - np.asarray(p.body_drag) * np.abs(vb) * vb)
+        v_dot = (R @ (f_body + [0.0, 0.0, wrench[0]]) + f_ext) / p.mass - [0.0, 0.0, p.gravity]
+        om = x[10:13]
+        h = p.J_r * np.sum(np.asarray(p.spin) * wc)
+        tau = wrench[1:] - np.cross(om, J @ om) - np.cross(om, [0.0, 0.0, h]) + tau_ext
+        wq, a, b, c = x[6:10]
+        q_dot = 0.5 * np.array([[-a, -b, -c], [wq, -c, b], [c, wq, -a], [-b, a, wq]]) @ om
+        want = np.concatenate([x[3:6], v_dot, q_dot, np.linalg.solve(J, tau)])
+        args = (x, w, p, wind, f_ext, tau_ext)
+        if backend == "jax":
+            args = tuple(jnp.asarray(a) if isinstance(a, np.ndarray) else a for a in args)
+        got = np.asarray(qc.quad_derivative(*args[:3], wind_world=args[3], f_ext_world=args[4], tau_ext_body=args[5]))
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.max(np.abs(want)))
