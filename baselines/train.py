@@ -11,14 +11,20 @@ fallback), then the ``--hyperparams key:value`` overrides (values parsed as YAML
 constructor arguments the keys are (as in rl-zoo3): ``n_timesteps``, ``n_envs``, ``policy``,
 ``normalize`` (bool or VecNormalize kwargs), ``residual_scale`` (> 0: the policy learns a residual on
 the env's PID, ``a = clip(a_pid + residual_scale a_rl, -1, 1)``), ``env_kwargs`` (passed to ``gymnasium.make``/``make_vec``,
-e.g. ``randomize``), ``noise_type``/``noise_std`` (off-policy action noise), and ``vec_env``:
+e.g. ``randomize``), ``noise_type``/``noise_std`` (off-policy action noise), ``train_episode_steps`` (> 0:
+training episodes are truncated after this many steps, ``TimeLimit.truncated`` so PPO bootstraps at the cut;
+evaluation keeps the env's full episode), ``action_bias`` (the initial mean action: a number, one per action,
+or ``hover``: :func:`hover_action`), ``best_by`` (``reward``, the default, or ``rmse``: ``best_policy.zip``
+is the lowest greedy tracking RMSE), and ``vec_env``:
 ``native`` (the batched JAX env through :class:`~sixdof.wrappers.sb3.SB3VecEnvAdapter`), ``dummy``
 or ``subproc`` (SB3's per-env vectorisation). Schedules: ``lin_3e-4`` decays linearly to 0.
 
 A run directory ``<log-dir>/<algo>/<env>_s<seed>`` receives ``config.yaml`` (the effective settings),
 TensorBoard logs (``tb/``), checkpoints with VecNormalize statistics and the replay buffer
 (``checkpoints/``), evaluation results (``evaluations.npz``), ``best_model.zip``, ``model.zip``,
-``summary.json`` (timesteps, wall time) and two self-contained policies, ``policy.zip`` (final) and
+``summary.json`` (timesteps, wall time; the PID's RMSE, the best greedy RMSE and ``beat_pid_at``, the first
+evaluation at or below the PID), ``curve.csv`` (env steps, wall s, greedy tracking RMSE of the policy and of the
+tuned PID on the same 16 seeded episodes of the nominal env, as ppo-jax) and two self-contained policies, ``policy.zip`` (final) and
 ``best_policy.zip`` (best evaluation): SB3 zips with the observation-normalisation statistics and the
 run's metadata embedded as ``sixdof_meta.json`` (:func:`load_policy` reads them).
 
@@ -39,6 +45,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import re
 import shlex
 import sys
@@ -65,6 +72,9 @@ __all__ = [
     "save_policy",
     "load_policy",
     "residual_vec_env",
+    "hover_action",
+    "resolve_action_bias",
+    "set_action_bias",
     "measure_vec_env_throughput",
     "planned_timesteps",
     "write_run_readme",
@@ -85,7 +95,9 @@ ALGOS = ("ppo", "sac", "td3", "ppo-jax")  # ppo-jax: sixdof.baselines.ppo_jax (J
 VEC_ENVS = ("native", "dummy", "subproc")
 # keys of the YAML that are not SB3 constructor arguments
 _SPECIAL = ("n_timesteps", "n_envs", "policy", "normalize", "env_kwargs", "vec_env", "noise_type", "noise_std",
-            "n_eval_envs", "residual_scale")
+            "n_eval_envs", "residual_scale", "action_bias", "train_episode_steps", "best_by", "eval_freq", "save_freq")
+RMSE_EVAL_EPISODES = 16  # greedy tracking-RMSE evaluation: episodes (as ppo-jax's n_eval_envs) ...
+RMSE_EVAL_SEED = 100_000  # ... and their seeds (as ppo-jax's eval_seed), so both compare to the same PID figure
 META_NAME = "sixdof_meta.json"
 
 
@@ -442,6 +454,124 @@ def residual_vec_env(venv: Any, env_id: str, scale: float) -> Any:
     return ResidualPIDVecEnv(venv)
 
 
+def hover_action(env_id: str, env_kwargs: Mapping[str, Any] | None = None) -> np.ndarray:
+    """The normalised action that holds a quadcopter env's vehicle in hover at the target height (nominal
+    parameters of ``gym.make(env_id, **env_kwargs)``): ``rotor_speeds`` control: ``a_i = 2 (w_h / w_max)^2 - 1``
+    with the hover rotor speed ``w_h`` at the target altitude; ``ctbr``: collective ``2 m g / (4 k_T sigma w_max^2)
+    - 1``, zero body rates. Raises ValueError for an env without a hover command (not a quadcopter task)."""
+    from sixdof.dynamics import quadcopter as qd
+
+    kw = {k: v for k, v in dict(env_kwargs or {}).items() if k not in _GYM_KWARGS}
+    kw["backend"] = "numpy"
+    env = gym.make(env_id, **kw)
+    try:
+        u = env.unwrapped
+        p = getattr(u, "params", None)
+        v = getattr(p, "vehicle", None)
+        if p is None or not isinstance(v, qd.QuadParams) or getattr(p, "control", None) not in ("rotor_speeds", "ctbr"):
+            raise ValueError(f"action_bias 'hover': {env_id} has no hover command (only the quadcopter envs, "
+                             "QuadHover/QuadWaypoint/QuadTrack); give a number or one number per action instead")
+        n_act = int(np.prod(cast(Any, env.action_space).shape))
+        alt = float(v.ground_altitude) + float(p.target_height)
+        w_h = float(qd.hover_rotor_speed(v, alt))
+        if p.control == "rotor_speeds":
+            return np.full(n_act, 2.0 * (w_h / float(v.w_max)) ** 2 - 1.0)
+        out = np.zeros(n_act)
+        out[0] = 2.0 * (w_h / float(v.w_max)) ** 2 - 1.0  # T = 4 k_T sigma w_h^2 = m g as a fraction of 4 k_T sigma w_max^2
+        return out
+    finally:
+        env.close()
+
+
+def resolve_action_bias(value: Any, env_id: str, n_actions: int,
+                        env_kwargs: Mapping[str, Any] | None = None) -> np.ndarray | None:
+    """The YAML ``action_bias`` as ``(n_actions,)`` actions in [-1, 1]: ``None`` (or absent) -> None, ``"hover"`` ->
+    :func:`hover_action`, a number (all actions) or a list of ``n_actions`` numbers. Raises ValueError."""
+    if value is None:
+        return None
+    if isinstance(value, str):
+        if value.strip().lower() != "hover":
+            raise ValueError(f"action_bias must be 'hover', a number or a list of {n_actions} numbers, got {value!r}")
+        bias = hover_action(env_id, env_kwargs)
+    else:
+        try:
+            bias = np.broadcast_to(np.asarray(value, dtype=np.float64), (n_actions,)).copy()
+        except (TypeError, ValueError):
+            raise ValueError(f"action_bias must be 'hover', a number or a list of {n_actions} numbers, "
+                             f"got {value!r}") from None
+    if bias.shape != (n_actions,) or not np.all(np.abs(bias) < 1.0):
+        raise ValueError(f"action_bias must give {n_actions} actions in (-1, 1), got {bias.tolist()}")
+    return bias
+
+
+def set_action_bias(model: Any, bias: Any) -> None:
+    """Make the freshly built SB3 ``model``'s deterministic action equal ``bias`` (n_actions,) at initialisation:
+    the bias of the last actor layer (PPO's ``action_net``: its weights start at gain 0.01 so the mean is ~ the
+    bias; SAC / TD3 squash with tanh, so their last layer gets ``atanh(bias)``). Raises ValueError otherwise."""
+    import torch
+
+    policy = model.policy
+    bias_t = torch.as_tensor(np.asarray(bias, dtype=np.float64), dtype=torch.float32)
+    if hasattr(policy, "action_net"):  # PPO (Gaussian, actions clipped to the box by the env)
+        layers = [policy.action_net]
+        value = bias_t
+    elif hasattr(policy, "actor") and hasattr(policy.actor, "mu"):  # SAC (Linear mu, tanh squash) / TD3 (..., Tanh)
+        mu = policy.actor.mu
+        linear = [m for m in (mu if isinstance(mu, torch.nn.Sequential) else [mu]) if isinstance(m, torch.nn.Linear)]
+        layers = linear[-1:]
+        if hasattr(policy, "actor_target"):  # TD3 keeps a target actor: same start
+            tmu = policy.actor_target.mu
+            layers += [m for m in (tmu if isinstance(tmu, torch.nn.Sequential) else [tmu])
+                       if isinstance(m, torch.nn.Linear)][-1:]
+        value = torch.atanh(bias_t)
+    else:
+        raise ValueError(f"action_bias: no action layer found on {type(policy).__name__}")
+    with torch.no_grad():
+        for layer in layers:
+            layer.bias.copy_(value)
+            if not hasattr(policy, "action_net"):
+                layer.weight.mul_(0.01)  # as PPO's action_net init: the start is the bias, whatever the state
+
+
+class _RMSEEval:
+    """Greedy tracking RMSE (and success rate) of an SB3 model and of the tuned PID on the same seeded episodes
+    of the nominal env (:func:`sixdof.baselines.evaluate.run_episodes` / ``episode_metrics``, the benchmark's
+    protocol; the PID's figures are those of ppo-jax's curve.csv for the same episodes)."""
+
+    def __init__(self, env_id: str, env_kwargs: Mapping[str, Any], meta: Mapping[str, Any],
+                 n: int = RMSE_EVAL_EPISODES, seed: int = RMSE_EVAL_SEED):
+        from sixdof.baselines.agent import make_pid
+        from sixdof.baselines.evaluate import observation_kwargs
+
+        self.env_id, self.n, self.seed, self.meta = env_id, int(n), int(seed), dict(meta)
+        kw = observation_kwargs({k: v for k, v in env_kwargs.items() if k not in _GYM_KWARGS})
+        self.venv = gym.make_vec(env_id, num_envs=self.n, **kw)
+        self.steps = int(cast(Any, self.venv.unwrapped).max_episode_steps or 500)
+        pid_venv = gym.make_vec(env_id, num_envs=self.n, max_episode_steps=self.steps)
+        self.pid_rmse, self.pid_success = self._score(pid_venv, make_pid(pid_venv))
+        pid_venv.close()
+
+    def _score(self, venv: Any, agent: Any) -> tuple[float, float]:
+        from sixdof.baselines.evaluate import episode_metrics, run_episodes
+
+        data = run_episodes(venv, agent, self.env_id, self.seed, self.steps)
+        m = [episode_metrics(data, i, self.env_id, self.steps) for i in range(self.n)]
+        return float(np.mean([x["rmse"] for x in m])), float(np.mean([x["success"] for x in m]))
+
+    def __call__(self, model: Any) -> tuple[float, float]:
+        """(mean RMSE, success rate) of ``model``'s deterministic policy with its current VecNormalize statistics."""
+        meta = dict(self.meta)
+        vn = model.get_vec_normalize_env()
+        if vn is not None and getattr(vn, "norm_obs", False):
+            meta["obs_normalization"] = {"mean": np.asarray(vn.obs_rms.mean).tolist(),
+                                         "var": np.asarray(vn.obs_rms.var).tolist(),
+                                         "clip_obs": float(vn.clip_obs), "epsilon": float(vn.epsilon)}
+        return self._score(self.venv, LearnedPolicy(model, meta))
+
+    def close(self) -> None:
+        self.venv.close()
+
+
 def measure_vec_env_throughput(env_id: str, n_envs: int = 16, kinds: Sequence[str] = VEC_ENVS,
                                seconds: float = 5.0, env_kwargs: Mapping[str, Any] | None = None,
                                seed: int = 0) -> dict[str, float]:
@@ -476,7 +606,8 @@ def save_policy(model: Any, path: str | Path, vec_normalize: Any = None, meta: M
     if path.suffix != ".zip":
         path = path.with_suffix(".zip")
     path.parent.mkdir(parents=True, exist_ok=True)
-    model.save(path)
+    # the last rollout's observations (n_envs x obs: 400 KiB at 2048 envs) are training state, not policy
+    model.save(path, exclude=["_last_obs", "_last_original_obs", "_last_episode_starts"])
     info = dict(meta or {})
     if vec_normalize is not None and getattr(vec_normalize, "norm_obs", False):
         rms = vec_normalize.obs_rms
@@ -617,9 +748,9 @@ def train(
     log_dir: str | Path = "runs",
     run_dir: str | Path | None = None,
     resume: str | Path | None = None,
-    eval_freq: int = 20000,
+    eval_freq: int | None = None,
     n_eval_episodes: int = 8,
-    save_freq: int = 50000,
+    save_freq: int | None = None,
     progress_bar: bool = True,
     tensorboard: bool = True,
     verbose: int = 1,
@@ -660,6 +791,17 @@ def train(
     norm_kwargs = dict(normalize) if isinstance(normalize, Mapping) else {}
     normalize = bool(normalize)
     n_eval_envs = int(hp.get("n_eval_envs", min(n_eval_episodes, 8)))
+    if eval_freq is None:  # the YAML entry's, else every 20000 env steps
+        eval_freq = int(float(hp.get("eval_freq", 20000)))
+    if save_freq is None:
+        save_freq = int(float(hp.get("save_freq", 50000)))
+    train_episode_steps = int(hp.get("train_episode_steps", 0) or 0)
+    best_by = str(hp.get("best_by", "reward"))
+    if best_by not in ("reward", "rmse"):
+        raise CLIError(f"--hyperparams: best_by must be 'reward' or 'rmse', got {best_by!r}")
+    if train_episode_steps < 0:
+        raise CLIError(f"--hyperparams: train_episode_steps must be >= 0, got {train_episode_steps}")
+    train_kw = dict(ekw, max_episode_steps=train_episode_steps) if train_episode_steps > 0 else ekw
 
     if resume is not None:
         model_zip, vn_path, rb_path, run = _find_resume(resume)
@@ -670,8 +812,11 @@ def train(
 
     # environments (a resumed run gets fresh env seeds so it does not replay the first episodes)
     env_seed = seed if resume is None else seed + 7919 * (1 + len(list(run.glob("resume_*.json"))))
-    venv = make_vec_env(env_id, n_envs, vec_kind, seed=env_seed, env_kwargs=ekw)
-    eval_env = None
+    venv = make_vec_env(env_id, n_envs, vec_kind, seed=env_seed, env_kwargs=train_kw)  # short episodes if asked
+    from sixdof.baselines.scenarios import ENV_METRICS
+
+    rmse_eval_on = eval_freq > 0 and env_id in ENV_METRICS
+    eval_env = None  # the return evaluation (EvalCallback: evaluations.npz, best_model.zip)
     if eval_freq > 0 and n_eval_episodes > 0:
         eval_env = make_vec_env(env_id, n_eval_envs, vec_kind, seed=seed + 100000, env_kwargs=ekw)
     residual = float(hp.get("residual_scale", 0.0) or 0.0)
@@ -711,6 +856,15 @@ def train(
         model = cls(hp.get("policy", "MlpPolicy"), venv, seed=seed, verbose=verbose, tensorboard_log=tb,
                     device=device, **kwargs)
         done = 0
+        try:
+            bias = resolve_action_bias(hp.get("action_bias"), env_id, int(np.prod(venv.action_space.shape)), ekw)
+            if bias is not None and residual > 0:
+                raise ValueError("action_bias does not combine with residual_scale (a residual starts at the PID)")
+            if bias is not None:
+                set_action_bias(model, bias)
+        except ValueError as exc:
+            venv.close()
+            raise CLIError(f"--hyperparams: {exc}") from None
     remaining = max(total - done, 0)
     planned, rounding = planned_timesteps(algo, hp, total, done)
     src = "--timesteps" if timesteps is not None else "n_timesteps (YAML)"
@@ -737,10 +891,66 @@ def train(
 
     class _SaveBestPolicy(BaseCallback):
         def _on_step(self) -> bool:
+            if best_by != "reward":
+                return True
             parent: Any = self.parent  # the EvalCallback that calls this on a new best
             m = dict(meta, timesteps=int(self.model.num_timesteps), best_mean_reward=float(parent.best_mean_reward))
             save_policy(self.model, run / "best_policy.zip", self.model.get_vec_normalize_env(), m)
             return True
+
+    # greedy tracking RMSE against the PID (curve.csv, summary.json), every eval_freq env steps and at the end
+    from sixdof.baselines.evaluate import write_csv
+
+    rmse_eval = _RMSEEval(env_id, ekw, meta) if rmse_eval_on else None
+    eval_every = int(eval_freq)
+    curve_path = run / "curve.csv"
+    prev_summary = json.loads((run / "summary.json").read_text()) if (run / "summary.json").exists() else {}
+    curve: list[dict[str, float]] = []
+    if resume is not None and curve_path.exists():
+        import csv
+
+        with open(curve_path) as f:
+            curve = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+    wall_offset = float(prev_summary.get("wall_time_s", 0.0))
+    rmse_state: dict[str, Any] = {"best": float(prev_summary.get("best_eval_rmse", math.inf) or math.inf),
+                                  "beat": prev_summary.get("beat_pid_at"), "last": -1}
+
+    class _RMSECallback(BaseCallback):
+        def _evaluate(self) -> None:
+            assert rmse_eval is not None
+            steps_now = int(self.model.num_timesteps)
+            if steps_now == rmse_state["last"]:
+                return
+            rmse_state["last"] = steps_now
+            rmse, success = rmse_eval(self.model)
+            wall_now = wall_offset + time.perf_counter() - t0
+            curve.append({"env_steps": steps_now, "wall_s": wall_now, "eval_rmse": rmse, "pid_rmse": rmse_eval.pid_rmse,
+                          "eval_success": success, "pid_success": rmse_eval.pid_success})
+            write_csv(curve_path, curve)
+            if rmse < rmse_state["best"]:
+                rmse_state["best"] = rmse
+                if best_by == "rmse":
+                    save_policy(self.model, run / "best_policy.zip", self.model.get_vec_normalize_env(),
+                                dict(meta, timesteps=steps_now, eval_rmse=rmse, pid_rmse=rmse_eval.pid_rmse))
+            if rmse_state["beat"] is None and rmse <= rmse_eval.pid_rmse:
+                rmse_state["beat"] = {"env_steps": steps_now, "wall_s": wall_now}
+            if self.verbose:
+                print(f"steps {steps_now:>10d}  {wall_now:7.1f} s  greedy RMSE {rmse:.4f}  (PID {rmse_eval.pid_rmse:.4f})"
+                      + ("  <= PID" if rmse <= rmse_eval.pid_rmse else ""), flush=True)
+
+        def _on_training_start(self) -> None:
+            self._next = int(self.model.num_timesteps) + eval_every
+            self._evaluate()  # the untrained (or resumed) policy: the curve's start
+
+        def _on_step(self) -> bool:
+            if self.model.num_timesteps >= self._next:
+                while self._next <= self.model.num_timesteps:
+                    self._next += eval_every
+                self._evaluate()
+            return True
+
+        def _on_training_end(self) -> None:
+            self._evaluate()
 
     callbacks: list[Any] = []
     if save_freq > 0:
@@ -755,6 +965,8 @@ def train(
         def _on_step(self) -> bool:
             return time.perf_counter() - t0 < float(cast(float, max_wall_time))  # only added when not None
 
+    if rmse_eval is not None:
+        callbacks.append(_RMSECallback(verbose=verbose))
     if max_wall_time is not None:
         callbacks.append(_WallClock())
     t0 = time.perf_counter()
@@ -781,6 +993,12 @@ def train(
     summary["segments"][-1].update(requested_timesteps=total, planned_timesteps=planned, rounding=rounding)
     summary.update(algo=algo, env_id=env_id, seed=seed, timesteps=steps, n_envs=n_envs, vec_env=vec_kind,
                    wall_time_s=sum(s["wall_time_s"] for s in summary["segments"]), command=command)
+    if rmse_eval is not None:
+        summary.update(best_eval_rmse=rmse_state["best"] if math.isfinite(rmse_state["best"]) else None,
+                       pid_rmse=rmse_eval.pid_rmse, pid_success=rmse_eval.pid_success, beat_pid_at=rmse_state["beat"],
+                       best_by=best_by,
+                       eval_episodes_rmse=rmse_eval.n, eval_seed_rmse=rmse_eval.seed, curve=str(curve_path))
+        rmse_eval.close()
     summary_path.write_text(json.dumps(summary, indent=1))
     venv.close()
     if eval_env is not None:
@@ -860,7 +1078,8 @@ def write_run_readme(run: Path, env_id: str, algo: str, seed: int, timesteps: in
         "    from sixdof.baselines.train import load_policy",
         f"    policy = load_policy({str(load)!r}); action = policy.act(obs)",
         ("(curve.csv / curve.png: the learning curve against the PID.)" if algo == "ppo-jax" else
-         "(model.zip is the bare SB3 model; it needs vecnormalize.pkl and is for --resume.)"),
+         "(curve.csv: the greedy RMSE against the PID's; model.zip is the bare SB3 model; it needs vecnormalize.pkl "
+         "and is for --resume.)"),
         "",
         "Benchmark it against the PID:",
         f"    {evaluate_cmd}",
@@ -896,9 +1115,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--log-dir", "-f", default="runs", help="root of the run directories (default runs/)")
     p.add_argument("--run-dir", default=None, help="exact run directory (default <log-dir>/<algo>/<env>_s<seed>[_k])")
     p.add_argument("--resume", default=None, metavar="PATH", help="run directory, checkpoint zip or model zip to continue")
-    p.add_argument("--eval-freq", type=int, default=20000, help="evaluate every N env steps (0: never)")
+    p.add_argument("--eval-freq", type=int, default=None,
+                   help="evaluate every N env steps (0: never; default: the YAML eval_freq, else 20000)")
     p.add_argument("--eval-episodes", type=int, default=8)
-    p.add_argument("--save-freq", type=int, default=50000, help="checkpoint every N env steps (0: never)")
+    p.add_argument("--save-freq", type=int, default=None,
+                   help="checkpoint every N env steps (0: never; default: the YAML save_freq, else 50000)")
     p.add_argument("--export", default=None, metavar="ZIP", help="also copy the best (else final) policy to this path")
     p.add_argument("--no-progress-bar", action="store_true")
     p.add_argument("--no-tensorboard", action="store_true")

@@ -63,14 +63,16 @@ class SB3VecEnvAdapter(VecEnv):  # type: ignore[misc,valid-type]
     def step_wait(self):
         obs, rew, term, trunc, info = self.venv.step(self._actions)
         dones = term | trunc
-        scalars = {k: v for k, v in info.items() if not k.startswith("_") and k not in ("final_obs", "state")}
-        infos: list[dict[str, Any]] = []
-        for i in range(self.num_envs):
-            d = {k: (float(v[i]) if v.dtype != bool else bool(v[i])) for k, v in scalars.items()}
-            if dones[i]:
-                d["terminal_observation"] = info["final_obs"][i]
-                d["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
-            infos.append(d)
+        # one tolist() per key (Python floats / bools), then one dict per sub-env: ~3x faster than indexing
+        # each array per sub-env, which dominated the step time at 1024 sub-envs
+        scalars = {k: np.asarray(v, dtype=bool if v.dtype == bool else np.float64).tolist()
+                   for k, v in info.items() if not k.startswith("_") and k not in ("final_obs", "state")}
+        keys = list(scalars)
+        infos = [dict(zip(keys, row)) for row in zip(*scalars.values())] if keys else \
+            [{} for _ in range(self.num_envs)]
+        for i in np.flatnonzero(dones).tolist():
+            infos[i]["terminal_observation"] = info["final_obs"][i]
+            infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
         return obs, rew.astype(np.float32), dones, infos
 
     def seed(self, seed: int | None = None) -> Sequence[None | int]:
