@@ -25,9 +25,13 @@ gymnax-based PureJaxRL scripts are not a library) or pull in a larger stack than
 
 Every ``eval_every`` iterations the deterministic policy runs ``n_eval_envs`` seeded episodes (seed
 ``eval_seed + k``, on device) and the tracking RMSE of :data:`~sixdof.baselines.scenarios.ENV_METRICS`
-is recorded next to the PID's on the same episodes. The run directory gets ``curve.csv`` (iteration, env
-steps, wall seconds, mean reward, eval RMSE, PID RMSE), ``curve.png``, ``policy.zip`` (final) and
-``best_policy.zip`` (lowest eval RMSE): zips with ``sixdof_meta.json`` (algo ``ppo-jax``, the observation
+and the success rate (:func:`sixdof.baselines.evaluate.episode_metrics`, the benchmark's definition) are
+recorded next to the PID's on the same episodes. The run directory gets ``curve.csv`` (iteration, env
+steps, wall seconds, mean reward, eval RMSE, PID RMSE, eval success, PID success), ``curve.png``,
+``policy.zip`` (final) and ``best_policy.zip``: the lowest eval RMSE among the evals whose success rate is
+at least the PID's minus ``success_margin`` (0.1 = 10 points; an eval below that bar is kept only while no
+eval has met it, and ``summary.json`` says ``best_meets_success: false`` then; ``success_margin: 1`` ranks
+by RMSE alone). Both zips with ``sixdof_meta.json`` (algo ``ppo-jax``, the observation
 statistics, the net) and ``actor.npz``; :func:`sixdof.baselines.train.load_policy` loads them into a
 numpy :class:`~sixdof.baselines.mlp_policy.MLPPolicy` (no JAX needed to act).
 """
@@ -44,7 +48,8 @@ from typing import Any, Mapping, NamedTuple, cast
 import numpy as np
 
 __all__ = ["PPOJaxConfig", "MLPPolicy", "train_ppo_jax", "save_mlp_policy", "load_mlp_policy", "config_keys",
-           "make_config", "gae_advantages", "waypoint_progress", "plot_curves"]
+           "make_config", "gae_advantages", "waypoint_progress", "success_rate", "eval_rank",
+           "plot_curves"]
 
 from sixdof.baselines.mlp_policy import MLPPolicy, ObsStats, load_mlp_policy, save_mlp_policy
 from sixdof.baselines.mlp_policy import _mlp, _normalize  # noqa: F401  (shared with the trainer)
@@ -80,6 +85,8 @@ class PPOJaxConfig:
     eval_every: int = 10  # iterations between evaluations (0: only at the end)
     n_eval_envs: int = 16
     eval_seed: int = 100_000
+    success_margin: float = 0.1  # best_policy: lowest eval RMSE among evals whose success rate is >= the PID's
+    #                              minus this (a fraction; 1: RMSE only); see train_ppo_jax
     env_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     def validate(self) -> None:
@@ -91,6 +98,8 @@ class PPOJaxConfig:
                              f"num_minibatches ({self.num_minibatches})")
         if self.lr_schedule not in ("linear", "constant"):
             raise ValueError(f"lr_schedule must be 'linear' or 'constant', got {self.lr_schedule!r}")
+        if not math.isfinite(float(self.success_margin)):
+            raise ValueError(f"success_margin must be finite, got {self.success_margin}")
         for name in ("learning_rate", "reward_scale", "obs_clip", "error_scale"):
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
@@ -191,7 +200,8 @@ def gae_advantages(rewards: Any, values: Any, next_values: Any, done: Any, gamma
 
 
 def _build(cfg: PPOJaxConfig, venv: Any, eval_venv: Any, error_key: str, n_iterations: int) -> tuple[Any, Any, Any]:
-    """(init_fn(key) -> TrainState, iteration_fn(ts, carry, key) -> (ts, carry, metrics), eval_fn(ts, carry) -> rmse)."""
+    """(init_fn(key) -> TrainState, iteration_fn(ts, carry, key) -> (ts, carry, metrics),
+    eval_fn(ts, carry) -> {"rmse": scalar, and the (K, N) rollout arrays :func:`_eval_episode_data` needs})."""
     import jax
     import jax.numpy as jnp
     import optax
@@ -302,13 +312,67 @@ def _build(cfg: PPOJaxConfig, venv: Any, eval_venv: Any, error_key: str, n_itera
             return cur, cur
 
         _, held = jax.lax.scan(hold, err[0], (err, ended_before))
-        return jnp.mean(jnp.sqrt(jnp.mean(held**2, axis=0)))
+        out = {"rmse": jnp.mean(jnp.sqrt(jnp.mean(held**2, axis=0))), "error": err, "action": ro.actions,
+               "reward": ro.rewards, "terminated": ro.terminated, "truncated": ro.truncated,
+               "diverged": ro.info["diverged"]}
+        out.update({k: ro.info[k] for k in ("success", "power", "energy") if k in ro.info})
+        return out
 
     return jax.jit(init), jax.jit(iteration), jax.jit(evaluate)
 
 
-def _pid_rmse(env_id: str, n: int, seed: int, steps: int, env_kwargs: Mapping[str, Any]) -> float:
-    """The tuned PID's mean RMSE on the evaluation episodes (same seeds and protocol as the in-training eval)."""
+def _eval_episode_data(out: Mapping[str, Any], dt: float, seed: int) -> Any:
+    """The greedy eval rollout (``eval_fn``'s arrays, on the host) as an
+    :class:`~sixdof.baselines.evaluate.EpisodeData`, with the episode bookkeeping of
+    :func:`~sixdof.baselines.evaluate.run_episodes` (each env's first episode; ``failed``: a termination that
+    is not a success, or a divergence), so :func:`~sixdof.baselines.evaluate.episode_metrics` scores it as
+    the benchmark does. Positions and targets are not recorded (zeros): the settling time and overshoot of
+    those metrics are meaningless here; success, RMSE and effort are not."""
+    from sixdof.baselines.evaluate import EpisodeData
+
+    err = np.asarray(out["error"], np.float64)
+    K, n = err.shape
+    term, trunc = np.asarray(out["terminated"], bool), np.asarray(out["truncated"], bool)
+    div = np.asarray(out["diverged"], bool)
+    succ_flag = np.asarray(out["success"], np.float64) if "success" in out else None
+    ended = term | trunc
+    first = np.where(ended.any(axis=0), np.argmax(ended, axis=0), K)  # (n,) step of the first end (or K)
+    done_at = np.minimum(first + 1, K)
+    valid = np.arange(K)[:, None] <= first[None, :]
+    cols = np.arange(n)
+    at = np.minimum(first, K - 1)
+    succ_end = succ_flag[at, cols] > 0.5 if succ_flag is not None else np.zeros(n, bool)
+    failed = (first < K) & ((term[at, cols] & ~succ_end) | div[at, cols])
+    zeros3 = np.zeros((K, n, 3))
+    get = lambda k: np.asarray(out[k], np.float64) if k in out else None  # noqa: E731
+    return EpisodeData(dt=float(dt), seeds=[int(seed) + k for k in range(n)],
+                       action=np.asarray(out["action"], np.float64).reshape(K, n, -1),
+                       reward=np.asarray(out["reward"], np.float64), error=err, signed=err[:, :, None],
+                       position=zeros3, target=zeros3, power=get("power"), energy=get("energy"),
+                       success_flag=succ_flag, valid=valid, done_at=done_at, failed=failed)
+
+
+def success_rate(data: Any, env_id: str, steps: int) -> float:
+    """Fraction of the episodes of ``data`` that succeed by :func:`sixdof.baselines.evaluate.episode_metrics`
+    (the benchmark's definition: no failure and within tolerance over the last ``success_window``, or the
+    task's own ``success`` flag)."""
+    from sixdof.baselines.evaluate import episode_metrics
+
+    n = int(np.asarray(data.done_at).shape[0])
+    return float(np.mean([episode_metrics(data, i, env_id, steps)["success"] for i in range(n)]))
+
+
+def eval_rank(rmse: float, success: float, pid_success: float, success_margin: float) -> tuple[bool, float]:
+    """The key by which ``best_policy.zip`` is chosen (the largest wins): (success >= PID success - margin,
+    -RMSE). An eval that meets the success bar beats every one that does not, then the lower RMSE wins; a
+    non-finite RMSE ranks last. ``success`` NaN (a curve without success columns) counts as meeting it."""
+    ok = not (success < pid_success - success_margin - 1e-9)
+    return (ok, -rmse if math.isfinite(rmse) else -math.inf)
+
+
+def _pid_eval(env_id: str, n: int, seed: int, steps: int, env_kwargs: Mapping[str, Any]) -> tuple[float, float]:
+    """The tuned PID's mean RMSE and success rate on the evaluation episodes (same seeds and protocol as the
+    in-training eval)."""
     import gymnasium as gym
 
     from sixdof.baselines.agent import make_pid
@@ -317,7 +381,8 @@ def _pid_rmse(env_id: str, n: int, seed: int, steps: int, env_kwargs: Mapping[st
     venv = gym.make_vec(env_id, num_envs=n, max_episode_steps=steps, **dict(env_kwargs))
     data = run_episodes(venv, make_pid(venv), env_id, seed, steps)
     venv.close()
-    return float(np.mean([episode_metrics(data, i, env_id, steps)["rmse"] for i in range(n)]))
+    rmse = float(np.mean([episode_metrics(data, i, env_id, steps)["rmse"] for i in range(n)]))
+    return rmse, success_rate(data, env_id, steps)
 
 
 def plot_curves(curves: Mapping[str, list[dict[str, float]]], path: str | Path, title: str) -> None:
@@ -356,7 +421,9 @@ def train_ppo_jax(env_id: str, hyperparams: Mapping[str, Any], run_dir: str | Pa
 
     ``hyperparams``: :class:`PPOJaxConfig` keys (YAML entry plus overrides); ``timesteps`` overrides
     ``n_timesteps`` and is rounded up to whole iterations (printed). ``max_wall_time`` [s] stops early.
-    Returns a summary dict (timesteps, wall time, best eval RMSE, PID RMSE, time to beat the PID, paths).
+    Returns a summary dict (timesteps, wall time, best eval RMSE and success rate, the PID's, whether the best
+    meets the success bar of :func:`eval_rank`, the first eval that matched the PID's RMSE while meeting that
+    bar (``beat_pid_at``), paths).
     """
     import gymnasium as gym
     import jax
@@ -390,7 +457,7 @@ def train_ppo_jax(env_id: str, hyperparams: Mapping[str, Any], run_dir: str | Pa
                              **eval_kw)
     steps = int(cast(Any, eval_venv.unwrapped).max_episode_steps or 500)  # the native sixdof vector env
     t_start = time.perf_counter()
-    pid = _pid_rmse(env_id, cfg.n_eval_envs, cfg.eval_seed, steps, {})
+    pid, pid_success = _pid_eval(env_id, cfg.n_eval_envs, cfg.eval_seed, steps, {})
     venv.reset(seed=seed)
     eval_venv.reset(seed=cfg.eval_seed)
     carry, eval_carry = cast(Any, venv.unwrapped).carry, cast(Any, eval_venv.unwrapped).carry
@@ -401,43 +468,57 @@ def train_ppo_jax(env_id: str, hyperparams: Mapping[str, Any], run_dir: str | Pa
     meta = {"env_id": env_id, "seed": seed, "config": {k: (list(v) if isinstance(v, tuple) else v)
                                                         for k, v in dataclasses.asdict(cfg).items()},
             "env_kwargs": json.loads(json.dumps(dict(cfg.env_kwargs), default=str)), "command": command or ""}
+    dt = float(cast(Any, eval_venv.unwrapped).params.dt)
+
+    def run_eval(state: TrainState) -> tuple[float, float]:
+        out = jax.device_get(evaluate(state, eval_carry))
+        return float(out["rmse"]), success_rate(_eval_episode_data(out, dt, cfg.eval_seed), env_id, steps)
+
     rows: list[dict[str, float]] = []
-    best: tuple[float, Any] = (math.inf, None)  # (eval RMSE, TrainState on the host)
+    best: tuple[bool, float, float] = (False, -math.inf, math.nan)  # (eval_rank..., success) of best_policy.zip
     beat_at: dict[str, float] | None = None
     t_train = time.perf_counter()
-    rmse0 = float(evaluate(ts, eval_carry))  # the untrained policy: the curve's start
+    rmse0, succ0 = run_eval(ts)  # the untrained policy: the curve's start
     rows.append({"iteration": 0, "env_steps": 0, "wall_s": time.perf_counter() - t_train, "reward": math.nan,
-                 "eval_rmse": rmse0, "pid_rmse": pid})
+                 "eval_rmse": rmse0, "pid_rmse": pid, "eval_success": succ0, "pid_success": pid_success})
     for it in range(1, n_iter + 1):
         key, k = jax.random.split(key)
         ts, carry, m = iteration(ts, carry, k)
         last = it == n_iter or (max_wall_time is not None and time.perf_counter() - t_train > max_wall_time)
         row = {"iteration": it, "env_steps": it * per_iter, "wall_s": time.perf_counter() - t_train,
-               "reward": float(m["reward"]), "eval_rmse": math.nan, "pid_rmse": pid}
+               "reward": float(m["reward"]), "eval_rmse": math.nan, "pid_rmse": pid, "eval_success": math.nan,
+               "pid_success": pid_success}
         if (cfg.eval_every and it % cfg.eval_every == 0) or last:
-            rmse = float(evaluate(ts, eval_carry))
-            row.update(eval_rmse=rmse, wall_s=time.perf_counter() - t_train)
-            if rmse < best[0]:
-                best = (rmse, jax.device_get(ts))
-                save_mlp_policy(run / "best_policy.zip", best[1].params["actor"], best[1].stats, cfg.obs_clip,
-                                dict(meta, timesteps=it * per_iter, eval_rmse=rmse))
-            if beat_at is None and rmse <= pid:
+            rmse, succ = run_eval(ts)
+            row.update(eval_rmse=rmse, eval_success=succ, wall_s=time.perf_counter() - t_train)
+            rank = eval_rank(rmse, succ, pid_success, cfg.success_margin)
+            ok = rank[0]
+            if math.isfinite(rmse) and rank > best[:2]:
+                best = (*rank, succ)
+                host_best = jax.device_get(ts)
+                save_mlp_policy(run / "best_policy.zip", host_best.params["actor"], host_best.stats, cfg.obs_clip,
+                                dict(meta, timesteps=it * per_iter, eval_rmse=rmse, eval_success=succ,
+                                     pid_success=pid_success))
+            if beat_at is None and rmse <= pid and ok:
                 beat_at = {"env_steps": it * per_iter, "wall_s": row["wall_s"]}
             if verbose:
                 print(f"it {it:5d}  steps {it * per_iter:>10d}  {row['wall_s']:7.1f} s  reward/step {row['reward']:.3f}  "
-                      f"eval RMSE {rmse:.4f}  (PID {pid:.4f})", flush=True)
+                      f"eval RMSE {rmse:.4f} success {100 * succ:.0f} %  (PID {pid:.4f}, {100 * pid_success:.0f} %)"
+                      + ("" if ok else "  [below the PID's success - margin: not a best_policy]"), flush=True)
         rows.append(row)
         if last:
             break
     wall = time.perf_counter() - t_train
     host = jax.device_get(ts)
     save_mlp_policy(run / "policy.zip", host.params["actor"], host.stats, cfg.obs_clip,
-                    dict(meta, timesteps=rows[-1]["env_steps"], eval_rmse=rows[-1]["eval_rmse"]))
+                    dict(meta, timesteps=rows[-1]["env_steps"], eval_rmse=rows[-1]["eval_rmse"],
+                         eval_success=rows[-1]["eval_success"], pid_success=pid_success))
     write_csv(run / "curve.csv", rows)
     plot_curves({"PPO-JAX (greedy)": rows}, run / "curve.png", f"ppo-jax on {env_id} (seed {seed}, {cfg.num_envs} envs)")
     summary = {"algo": "ppo-jax", "env_id": env_id, "seed": seed, "timesteps": int(rows[-1]["env_steps"]),
-               "wall_time_s": wall, "setup_s": t_train - t_start, "best_eval_rmse": best[0], "pid_rmse": pid,
-               "beat_pid_at": beat_at, "policy": str(run / "policy.zip"), "best_policy": str(run / "best_policy.zip")}
+               "wall_time_s": wall, "setup_s": t_train - t_start, "best_eval_rmse": -best[1], "pid_rmse": pid,
+               "best_eval_success": best[2], "pid_success": pid_success, "success_margin": float(cfg.success_margin),
+               "best_meets_success": bool(best[0]), "beat_pid_at": beat_at, "policy": str(run / "policy.zip"), "best_policy": str(run / "best_policy.zip")}
     (run / "summary.json").write_text(json.dumps(summary, indent=1))
     venv.close()
     eval_venv.close()

@@ -94,6 +94,14 @@ def test_cli_run_folder_and_evaluate(tmp_path, capsys):
     assert len(rows) == 5 and rows[0].startswith("iteration,env_steps,wall_s")  # iteration 0 (untrained) + 3
     info = json.loads((run / "run.json").read_text())
     assert info["algo"] == "ppo-jax" and info["load"] == "best_policy.zip"
+    # success of the greedy policy and of the PID on the same eval episodes (tests/test_ppo_jax_success.py)
+    header = rows[0].split(",")
+    assert {"eval_success", "pid_success"} <= set(header)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["success_margin"] == 0.1 and 0.0 <= summary["pid_success"] <= 1.0
+    assert all(float(r.split(",")[header.index("pid_success")]) == summary["pid_success"] for r in rows[1:])
+    meta = load_policy(run / "best_policy.zip").meta
+    assert meta["eval_success"] == summary["best_eval_success"] and meta["eval_rmse"] == summary["best_eval_rmse"]
     from sixdof.baselines.evaluate import main as eval_main
 
     # a second "training seed": the same actor re-saved with seed 1 (the evaluation pools the family)

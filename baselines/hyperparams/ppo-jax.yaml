@@ -62,20 +62,27 @@ AUVHeading-v0:
   # error_cost 5 / scale 2 (near-quadratic bonus), gamma 0.99, 4 M: 0.3618 (PID 0.3586). The policy is 1-2 %
   # worse on every one of the 16 episodes: both hold full rudder through the turn (rate-limited), but the
   # policy eases off at |e| ~ 0.7 rad and creeps in, where the PID holds full rudder to ~0.35 rad and
-  # counter-steers (untried: a smaller log_std_init for a sharper switch, longer runs)
-  n_timesteps: 10000000
-  num_envs: 1024
+  # counter-steers. Round 2 (seed 0, 8 M steps, greedy actions logged): the policy does reach exactly full
+  # rudder (the action is clip(mean), no tanh squashing; max |a| 1.000, 7.5 % of steps saturated vs the PID's
+  # 11 %), it releases it at |e| 0.4-1.0 rad (PID 0.34-0.43). error_cost 5 / scale 2, gamma 0.99,
+  # train_episode_steps 200: 0.3627 (526 s, load 5-7); log_std_init -1.5: 0.5107 at 4 M (too little
+  # exploration); log_std_init -1.0 (1024 envs): 0.3605 at 8 M, 0.3596 at 16 M (1346 s, load 7-9), still
+  # creeping down (0.3608 at 11 M); the same with 2048 envs x 64 steps, 32 minibatches: 0.3597 at 8 M (273 s,
+  # load 1-5), 0.3610 already at 4.6 M (1024 envs: 0.3698); this entry (16 M): 0.3590 (467 s, load 1-4), 0.1 %
+  # short, still creeping down at the end. Not committed as a policy: no run has matched the PID yet
+  n_timesteps: 16000000
+  num_envs: 2048
   num_steps: 64
   update_epochs: 4
-  num_minibatches: 16
+  num_minibatches: 32
   learning_rate: 3.0e-4
   gamma: 0.995  # 10 Hz control, heading changes take 10-20 s
   gae_lambda: 0.95
   clip_eps: 0.2
   hidden: [64, 64]
-  log_std_init: -0.5
+  log_std_init: -1.0
   reward_scale: 0.1
-  eval_every: 10
+  eval_every: 5
 QuadTrack-v0:
   n_timesteps: 16000000
   num_envs: 2048
