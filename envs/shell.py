@@ -54,6 +54,7 @@ __all__ = ["ShellState", "SixDofEnv", "SixDofVectorEnv", "randomize_params", "ch
 # --------------------------------------------------------------------------------------------------
 
 _COMPILE_CACHE_DONE = False
+_NO_LIMIT = 2**31 - 1  # "no episode limit" as the vector step's int32 limit operand
 COMPILE_CACHE_MIN_SECONDS = 0.5  # compiles shorter than this are not written to disk
 
 
@@ -604,6 +605,8 @@ def make_rollout(venv: "SixDofVectorEnv", policy_apply: Callable[[Any, Any, Any]
     def to_obs(obs):
         return jnp.clip(obs.astype(jnp.float32), low, high)
 
+    limit = venv._limit_operand()
+
     def run(carry, policy_params, key):
         def body(c, k):
             keys, state, needs, params = c
@@ -611,7 +614,7 @@ def make_rollout(venv: "SixDofVectorEnv", policy_apply: Callable[[Any, Any, Any]
             out = policy_apply(policy_params, obs, k)
             out, aux = out if isinstance(out, tuple) else (out, None)
             actions = jnp.clip(jnp.asarray(out, act_dtype), -1.0, 1.0)
-            keys, state, needs, packed = venv._device_step(keys, state, needs, actions, params)
+            keys, state, needs, packed = venv._device_step(keys, state, needs, actions, params, limit)
             return VectorCarry(keys, state, needs, params), (obs, actions, packed, aux)
 
         carry, (obs, actions, packed, aux) = jax.lax.scan(body, VectorCarry(*carry), jax.random.split(key, num_steps))
@@ -705,14 +708,14 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             mesh = batch_mesh(self.num_shards)
             self._batch_sharding = batch_sharding(mesh)
             vreset = shard_batched(vreset, mesh, (True, False), 2)
-            self._device_step = shard_batched(self._batched_step, mesh, (True, True, True, True, False), 4)
+            self._device_step = shard_batched(self._batched_step, mesh, (True, True, True, True, False, False), 4)
         key = _cache_key(task, self._core)
-        if key is not None:
-            key = ("vector", self.max_episode_steps, mode.value, self.num_shards) + key
+        if key is not None:  # the episode limit is an operand of the step: envs differing only in it share a compile
+            key = ("vector", mode.value, self.num_shards) + key
         cached = _JIT_CACHE.get(key) if key is not None else None
         if cached is None:
-            # the jitted functions depend only on what the key holds (task config, randomisation, limit,
-            # autoreset mode, shards); shapes (num_envs) are handled by jit's own per-shape cache
+            # the jitted functions depend only on what the key holds (task config, randomisation, autoreset
+            # mode, shards); shapes (num_envs) are handled by jit's own per-shape cache
             cached = (jax.jit(vreset), jax.jit(self._device_step))
             if key is not None:
                 _JIT_CACHE[key] = cached
@@ -767,17 +770,21 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         reset of the batch): 1/16 of the batch, at least 8."""
         return min(int(num_envs), max(8, -(-int(num_envs) // 16)))
 
-    def _batched_step(self, keys, state, needs_reset, actions, params):
+    def _limit_operand(self) -> Any:
+        """``max_episode_steps`` as the int32 operand of the jitted step (no limit: the largest int32)."""
+        limit = self.max_episode_steps
+        return jnp.asarray(_NO_LIMIT if limit is None else int(limit), dtype=jnp.int32)
+
+    def _batched_step(self, keys, state, needs_reset, actions, params, limit):
         """One jitted call for the whole batch: step all sub-envs, then reset the ones that need it.
 
         Resets touch only the sub-envs that ended (see :meth:`_reset_where`), so a batch whose episodes are
         all running pays nothing for them. The outputs are packed into one (N, K) array (one device transfer).
+        ``limit`` (int32 scalar, :meth:`_limit_operand`) is the episode limit: an operand, not a constant, so
+        vector envs that differ only in ``max_episode_steps`` share one compiled step.
         """
-        limit = self.max_episode_steps
         keys2, st2, out = jax.vmap(self._core.step_key)(keys, state, actions)
-        truncated = out["diverged"]
-        if limit is not None:
-            truncated = truncated | (st2.t >= limit)
+        truncated = out["diverged"] | (st2.t >= limit)
         terminated = out["terminated"]
         obs = out["obs"]
         truth = out["truth"]
@@ -830,6 +837,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         if options and "params" in options:
             self.params = coerce_params(self.task, options["params"])
         self._params_dev = jax.device_put(self.params)  # one transfer, not one per step
+        self._limit_dev = self._limit_operand()
         keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
         if self._batch_sharding is not None:
             keys = jax.device_put(keys, self._batch_sharding)
@@ -847,7 +855,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         a = check_action(actions, self.task.action_size, self.num_envs)
         a_dev = jnp.asarray(a) if self._batch_sharding is None else jax.device_put(a, self._batch_sharding)
         self._keys, self._state, self._needs_reset, packed = self._step_fn(
-            self._keys, self._state, self._needs_reset, a_dev, self._params_dev
+            self._keys, self._state, self._needs_reset, a_dev, self._params_dev, self._limit_dev
         )
         packed = np.asarray(packed)
         cols: dict[str, np.ndarray] = {}

@@ -10,6 +10,12 @@ import pytest
 os.environ.setdefault("JAX_ENABLE_X64", "1")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# The suite is dominated by XLA compiles of small graphs (cold cache: ~17 min on the 2-core machine at LLVM's
+# default -O3). LLVM -O1 compiles the env steps 1.4-1.7x faster and ran them at the same speed within this VM's
+# noise (make_vec(id, 4096): interleaved rounds); the results stay within every test's tolerance (the pinned
+# trajectories included). Test processes and the CLI subprocesses they start inherit it; users get XLA's default.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=1").strip()
 
 try:
     import jax

@@ -118,7 +118,8 @@ def test_divergence_truncates_with_finite_observation(env_id):
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_vector_time_limit_and_autoreset(env_id):
-    venv = gym.make_vec(env_id, num_envs=2, max_episode_steps=5)
+    # 3 sub-envs as in the parity test above: the limit is an operand of the jitted step, so this reuses its compile
+    venv = gym.make_vec(env_id, num_envs=3, max_episode_steps=5)
     obs0, _ = venv.reset(seed=7)
     zero = np.zeros(venv.action_space.shape, dtype=np.float32)
     truncs = []
@@ -127,7 +128,7 @@ def test_vector_time_limit_and_autoreset(env_id):
         truncs.append(trunc | term)
     assert truncs[4].all()  # 5th step ends both episodes (no earlier termination with zero action)...
     assert not truncs[5].any()  # ...and the next step is the reset step (NEXT_STEP autoreset)
-    assert rew.tolist() == [0.0, 0.0]
+    assert rew.tolist() == [0.0, 0.0, 0.0]
     assert np.all(np.isfinite(obs))
 
 

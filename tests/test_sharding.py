@@ -14,7 +14,9 @@ import textwrap
 import pytest
 
 jax = pytest.importorskip("jax")
-IDS = ("QuadHover-v0", "ROVStationKeep-v0")  # a quad and a marine task (the AUV compiles slowest)
+# Sharding lives in the shell (envs/sharding.py, SixDofVectorEnv), not in the tasks, so one task covers it; the
+# marine ROV case doubled this test's compile time (131 s of a cold 17-minute suite) for the same code path.
+IDS = ("QuadHover-v0",)
 
 SCRIPT = textwrap.dedent('''
     import json, sys

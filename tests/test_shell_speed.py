@@ -71,7 +71,7 @@ def test_rollout_equals_repeated_step_calls_with_autoreset(mode):
 
 def test_masked_reset_equals_full_reset_for_any_count():
     """The gather/scatter reset of the sub-envs that ended equals the full vmapped reset on those sub-envs."""
-    n = 20
+    n = 12  # as in the rollout test above (its reset compile is reused)
     venv = gym.make_vec(ENV_ID, num_envs=n).unwrapped
     assert venv.reset_capacity(n) < n  # so all three branches (none, some, all) are exercised
     venv.reset(seed=3)
@@ -80,7 +80,7 @@ def test_masked_reset_equals_full_reset_for_any_count():
     fresh_keys, fresh = jax.vmap(venv._core.reset_key, in_axes=(0, None))(other_keys, params)
     fn = jax.jit(venv._reset_where)
     rng = np.random.default_rng(1)
-    for count in (0, 3, venv.reset_capacity(n), 15, n):
+    for count in (0, 3, venv.reset_capacity(n), 10, n):
         mask = np.zeros(n, bool)
         mask[rng.choice(n, count, replace=False)] = True
         k_out, s_out = fn(jnp.asarray(mask), other_keys, keys, state, params)
@@ -96,7 +96,7 @@ def test_unknown_reset_option_raises_naming_it():
     with pytest.raises(ValueError, match=r"unknown reset option.*'prams'.*allowed.*'params'"):
         env.reset(seed=0, options={"prams": None})
     env.reset(seed=0, options={"params": env.unwrapped.params})  # the known one still works
-    venv = gym.make_vec(ENV_ID, num_envs=2)
+    venv = gym.make_vec(ENV_ID, num_envs=3)
     with pytest.raises(ValueError, match=r"unknown reset option.*'foo'"):
         venv.reset(seed=0, options={"foo": 1})
 
@@ -118,11 +118,11 @@ def test_flags_are_numpy_bools_in_single_and_vector_info():
 
 
 def test_vector_non_finite_action_error_names_the_sub_envs():
-    venv = gym.make_vec(ENV_ID, num_envs=5)
+    venv = gym.make_vec(ENV_ID, num_envs=3)
     venv.reset(seed=0)
     a = np.zeros(venv.action_space.shape, np.float32)
-    a[1, 0], a[3, 2] = np.nan, np.inf
-    with pytest.raises(ValueError, match=r"sub-envs \[1, 3\]"):
+    a[0, 0], a[2, 2] = np.nan, np.inf
+    with pytest.raises(ValueError, match=r"sub-envs \[0, 2\]"):
         venv.step(a)
 
 
@@ -217,3 +217,16 @@ def test_vector_step_state_has_the_reset_types(env_id):
     venv.step(np.zeros((3, venv.single_action_space.shape[0]), np.float32))
     assert _avals((ve._keys, ve._state, ve._needs_reset)) == before
     venv.close()
+
+
+def test_episode_limit_is_an_operand_not_a_recompile():
+    """Vector envs that differ only in max_episode_steps share one jitted step (and its compile); each still
+    truncates at its own limit."""
+    envs = {lim: gym.make_vec(ENV_ID, num_envs=3, max_episode_steps=lim) for lim in (4, 7)}
+    assert envs[4].unwrapped._step_fn is envs[7].unwrapped._step_fn
+    zero = np.zeros((3, envs[4].single_action_space.shape[0]), np.float32)
+    for lim, venv in envs.items():
+        venv.reset(seed=2)
+        ends = [bool(np.any(venv.step(zero)[3])) for _ in range(lim)]
+        assert ends == [False] * (lim - 1) + [True], (lim, ends)
+        venv.close()
