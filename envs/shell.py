@@ -103,6 +103,21 @@ def enable_compile_cache() -> str | None:
     return path
 
 
+_BATCH_KEYS: Any = None
+
+
+def _seed_keys(seeds: list[int]) -> Any:
+    """``jnp.stack([jax.random.PRNGKey(s) for s in seeds])`` in one vmapped call (the loop dispatched one op per
+    seed: 12.5 s for 4096 sub-envs on the 2-core CPU, 0.07 s vmapped); the same keys. Seeds outside int32 go
+    through the loop, so they keep PRNGKey's own handling of Python ints."""
+    global _BATCH_KEYS
+    if not all(0 <= s <= 2**31 - 1 for s in seeds):
+        return jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+    if _BATCH_KEYS is None:
+        _BATCH_KEYS = jax.jit(jax.vmap(jax.random.PRNGKey))
+    return _BATCH_KEYS(jnp.asarray(np.asarray(seeds, dtype=np.int32)))
+
+
 class ShellState(NamedTuple):
     """What the shells carry between steps (a pytree)."""
 
@@ -838,7 +853,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             self.params = coerce_params(self.task, options["params"])
         self._params_dev = jax.device_put(self.params)  # one transfer, not one per step
         self._limit_dev = self._limit_operand()
-        keys = jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+        keys = _seed_keys(seeds)
         if self._batch_sharding is not None:
             keys = jax.device_put(keys, self._batch_sharding)
         self._keys, self._state = self._reset_fn(keys, self._params_dev)

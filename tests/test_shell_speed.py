@@ -230,3 +230,12 @@ def test_episode_limit_is_an_operand_not_a_recompile():
         ends = [bool(np.any(venv.step(zero)[3])) for _ in range(lim)]
         assert ends == [False] * (lim - 1) + [True], (lim, ends)
         venv.close()
+
+
+def test_batched_seed_keys_equal_one_key_per_seed():
+    """The vector env's reset builds its per-sub-env keys in one vmapped call: the same keys as PRNGKey(seed + i)."""
+    from sixdof.envs.shell import _seed_keys
+
+    for seeds in ([0, 1, 7, 2**31 - 1], [2**31 + 3, 5], list(range(100, 140))):
+        want = np.stack([np.asarray(jax.random.PRNGKey(s)) for s in seeds])
+        np.testing.assert_array_equal(np.asarray(_seed_keys(seeds)), want)
