@@ -178,8 +178,8 @@ class _Worker:
             self.p.kill()
 
 
-def _sixdof_compile_once(cache_dir: str, vector: bool, env_id: str = "QuadHover-v0") -> float:
-    make = f"gym.make_vec({env_id!r}, num_envs=1)" if vector else f"gym.make({env_id!r})"
+def _sixdof_compile_once(cache_dir: str, vector: bool, env_id: str = "QuadHover-v0", num_envs: int = 1) -> float:
+    make = f"gym.make_vec({env_id!r}, num_envs={int(num_envs)})" if vector else f"gym.make({env_id!r})"
     code = ("import time, gymnasium as gym, numpy as np, sixdof; "
             f"t1 = time.perf_counter(); e = {make}; e.reset(seed=0); e.step(np.zeros(e.action_space.shape, np.float32)); "
             "print(time.perf_counter() - t1)")
@@ -292,17 +292,21 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
     print_table(["id", "compile cold s", "compile warm s", "jaxpr eqns", "HLO instructions"], crows)
 
 
-def print_compile_table(ids: list[str]) -> None:
-    """make + reset + first step of every id in fresh processes: cold (empty persistent cache), then warm."""
+def print_compile_table(ids: list[str], big: int = 4096) -> None:
+    """make + reset + first step of every id in fresh processes: cold (empty persistent cache), then warm; the
+    single env, make_vec(id, 1) and make_vec(id, big) (a training batch: its reset draws ``big`` seeded keys)."""
     rows = []
     for env_id in ids:
-        with tempfile.TemporaryDirectory() as d1, tempfile.TemporaryDirectory() as d2:
+        with tempfile.TemporaryDirectory() as d1, tempfile.TemporaryDirectory() as d2, \
+                tempfile.TemporaryDirectory() as d3:
             single = [_sixdof_compile_once(d1, vector=False, env_id=env_id) for _ in range(2)]
             vec = [_sixdof_compile_once(d2, vector=True, env_id=env_id) for _ in range(2)]
-        rows.append([env_id, f"{single[0]:.1f}", f"{single[1]:.1f}", f"{vec[0]:.1f}", f"{vec[1]:.1f}"])
+            large = [_sixdof_compile_once(d3, vector=True, env_id=env_id, num_envs=big) for _ in range(2)]
+        rows.append([env_id] + [f"{t:.1f}" for t in single + vec + large])
         print(f"  compiled {env_id}", flush=True)
     print("# make + reset + first step in a fresh process [s]: cold = empty persistent compile cache, warm = filled")
-    print_table(["env id", "gym.make cold s", "gym.make warm s", "make_vec N=1 cold s", "make_vec N=1 warm s"], rows)
+    print_table(["env id", "gym.make cold s", "gym.make warm s", "make_vec N=1 cold s", "make_vec N=1 warm s",
+                 f"make_vec N={big} cold s", f"make_vec N={big} warm s"], rows)
 
 
 def main(argv=None) -> None:
@@ -314,6 +318,7 @@ def main(argv=None) -> None:
     ap.add_argument("--graph", action="store_true", help="also print the graph size of every jitted step")
     ap.add_argument("--graph-only", action="store_true", help="print only the graph-size table (no timing)")
     ap.add_argument("--compile", action="store_true", help="also print every id's compile time, cold and warm cache")
+    ap.add_argument("--compile-only", action="store_true", help="print only the compile-time table (no step rates)")
     ap.add_argument("--cpu-devices", type=int, default=1,
                     help="CPU devices JAX exposes (sixdof.envs.sharding.use_cpu_devices): with 2 the vector envs "
                          "split their batch over both cores; the crazyflow comparison then adds a sharded column")
@@ -332,6 +337,9 @@ def main(argv=None) -> None:
     sizes = [int(s) for s in args.sizes.split(",")]
     if args.graph_only:
         print_graph(args.ids.split(","), sizes)
+        return
+    if args.compile_only:
+        print_compile_table(args.ids.split(","))
         return
     print(f"# env steps/s (median of {repeats}); {platform.machine()}, {os.cpu_count()} CPUs, "
           f"jax {jax.__version__} on {jax.default_backend()} ({len(jax.local_devices())} device(s); vector envs "
