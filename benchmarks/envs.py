@@ -33,6 +33,8 @@ import platform
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import IO, Any, cast
 
@@ -277,10 +279,9 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
         header += [f"sixdof {d} shards steps/s", f"ratio {d} shards steps/s", f"ratio {d} shards sim s/s"]
     print_table(header, rows)
     crows = []
-    with tempfile.TemporaryDirectory() as d1, tempfile.TemporaryDirectory() as d2, tempfile.TemporaryDirectory() as d3:
-        single = [_sixdof_compile_once(d1, vector=False) for _ in range(2)]
-        vec = [_sixdof_compile_once(d3, vector=True) for _ in range(2)]
-        cf = [_crazyflow_compile_once(py, d2) for _ in range(2)]
+    single = _cold_warm(_sixdof_compile_once, vector=False)
+    vec = _cold_warm(_sixdof_compile_once, vector=True)
+    cf = _cold_warm(partial(_crazyflow_compile_once, py))
     counts = _sixdof_counts()
     crows.append(["QuadHover-v0 (gym.make)", f"{single[0]:.1f}", f"{single[1]:.1f}", str(counts["jaxpr_eqns"]),
                   str(counts["hlo_instructions"])])
@@ -292,16 +293,20 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
     print_table(["id", "compile cold s", "compile warm s", "jaxpr eqns", "HLO instructions"], crows)
 
 
+def _cold_warm(compile_once: Callable[..., float], **kwargs: Any) -> list[float]:
+    """``compile_once(cache_dir, **kwargs)`` twice on one new, empty cache directory: [cold s, warm s]."""
+    with tempfile.TemporaryDirectory() as cache_dir:
+        return [compile_once(cache_dir, **kwargs) for _ in range(2)]
+
+
 def print_compile_table(ids: list[str], big: int = 4096) -> None:
     """make + reset + first step of every id in fresh processes: cold (empty persistent cache), then warm; the
     single env, make_vec(id, 1) and make_vec(id, big) (a training batch: its reset draws ``big`` seeded keys)."""
     rows = []
     for env_id in ids:
-        with tempfile.TemporaryDirectory() as d1, tempfile.TemporaryDirectory() as d2, \
-                tempfile.TemporaryDirectory() as d3:
-            single = [_sixdof_compile_once(d1, vector=False, env_id=env_id) for _ in range(2)]
-            vec = [_sixdof_compile_once(d2, vector=True, env_id=env_id) for _ in range(2)]
-            large = [_sixdof_compile_once(d3, vector=True, env_id=env_id, num_envs=big) for _ in range(2)]
+        single = _cold_warm(_sixdof_compile_once, vector=False, env_id=env_id)
+        vec = _cold_warm(_sixdof_compile_once, vector=True, env_id=env_id)
+        large = _cold_warm(_sixdof_compile_once, vector=True, env_id=env_id, num_envs=big)
         rows.append([env_id] + [f"{t:.1f}" for t in single + vec + large])
         print(f"  compiled {env_id}", flush=True)
     print("# make + reset + first step in a fresh process [s]: cold = empty persistent compile cache, warm = filled")
