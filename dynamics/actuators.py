@@ -48,7 +48,16 @@ __all__ = [
     "FIRST_ORDER_ACTUATOR",
     "actuator_init",
     "actuator_step",
+    "actuator_stage_outputs",
+    "stage_mean",
+    "check_actuator_sampling",
+    "ACTUATOR_SAMPLINGS",
 ]
+
+#: How an env feeds an actuator's output to the RK4 step of each substep (see :func:`actuator_stage_outputs`):
+#: "stages" (the exact output at the RK4 stage times t, t + h/2, t + h) or "end" (the end-of-substep output held
+#: over the substep, first order in h; the scheme of the envs before the stage sampling).
+ACTUATOR_SAMPLINGS = ("stages", "end")
 
 _ARRAY_FIELDS = ("tau", "rate_limit", "u_min", "u_max", "dead_zone", "gain")
 
@@ -228,6 +237,36 @@ def actuator_step(state: ActuatorState, command: Array, params: ActuatorParams, 
     u = xp.clip(u, params.u_min, params.u_max)
     y = _rate_limited_lag(xp, state.output, u, params.tau, params.rate_limit, dt, params.lag)
     return ActuatorState(output=y, buffer=new_buf), params.gain * y
+
+
+def check_actuator_sampling(sampling: Any) -> None:
+    """Raise a ValueError naming ``sampling`` unless it is one of :data:`ACTUATOR_SAMPLINGS`."""
+    if sampling not in ACTUATOR_SAMPLINGS:
+        raise ValueError(f"actuator_sampling must be one of {ACTUATOR_SAMPLINGS}, got {sampling!r}")
+
+
+def actuator_stage_outputs(state: ActuatorState, command: Array, params: ActuatorParams, dt: Any,
+                           sampling: str = "stages") -> tuple[ActuatorState, Array, Array | None, Array | None]:
+    """``(new_state, y_0, y_mid, y_end)``: the effective outputs (gain applied) at t, t + dt/2 and t + dt of one
+    :func:`actuator_step` over ``dt`` [s], for an RK4 step that evaluates its stages at those times.
+
+    The lag is solved exactly for any elapsed time, so these are the true outputs at the stage times and the
+    RK4 step stays 4th order in dt; holding one sample over the step (``sampling="end"``: ``y_0`` is then the
+    end-of-step output and ``y_mid`` = ``y_end`` = None) is only 1st order."""
+    check_actuator_sampling(sampling)
+    new_state, y_end = actuator_step(state, command, params, dt)
+    if sampling == "end":
+        return new_state, y_end, None, None
+    _, y_mid = actuator_step(state, command, params, 0.5 * dt)
+    return new_state, params.gain * state.output, y_mid, y_end
+
+
+def stage_mean(fn: Any, y_0: Array, y_mid: Array | None, y_end: Array | None) -> Array:
+    """Mean of ``fn(y(t))`` over a step from the outputs of :func:`actuator_stage_outputs`: Simpson's rule
+    ``(f_0 + 4 f_mid + f_end) / 6`` (the RK4 weights), or ``fn(y_0)`` for a held output."""
+    if y_mid is None or y_end is None:
+        return fn(y_0)
+    return (fn(y_0) + 4.0 * fn(y_mid) + fn(y_end)) / 6.0
 
 
 class _ActuatorFunctions(NamedTuple):

@@ -710,8 +710,12 @@ def auv_step(
     consts: AUVConstants | None = None,
     check: bool = True,
     finite_guard: bool = False,
+    u_mid: Array | None = None,
+    u_end: Array | None = None,
 ) -> Array:
-    """Advance the 13-state by dt [s] with RK4 (``substeps`` equal steps), controls and current held constant.
+    """Advance the 13-state by dt [s] with RK4 (``substeps`` equal steps), controls and current held constant,
+    or with controls that vary over the step: ``u_mid`` / ``u_end`` (3,) are the controls at t + dt/2 and t + dt
+    (``u`` at t; one substep), e.g. the fin and propeller lags' exact outputs at the RK4 stage times.
 
     Effects of ``params.effects`` act as in :func:`auv_derivative`. The constants (:func:`auv_constants`, or
     ``consts``) are computed once and reused in every stage and substep; under JAX the substeps and stages are
@@ -725,12 +729,13 @@ def auv_step(
     x, u, v_c_n, a_c_n = _check_inputs(x, u, v_c_n, a_c_n, check)
     if check and isinstance(dt, (int, float)) and not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be positive and finite, got {dt}")
+    varying = marine.stage_controls(u_mid, u_end, u, substeps, CONTROL_SIZE, check)
     xp = namespace(x, u, params, v_c_n, a_c_n)
     c = auv_constants(params, xp) if consts is None else consts
     args = (u, params, with_current_offset(v_c_n, params), a_c_n, c)
     h = dt / substeps
 
     def sub(j: Any, y: Array) -> Array:
-        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, args, xp, finite_guard))
+        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, args, xp, finite_guard, varying))
 
     return sub(0, x) if substeps == 1 else marine.fori(int(substeps), sub, x, xp)

@@ -46,6 +46,7 @@ __all__ = [
     "current_in_body",
     "marine_derivative",
     "normalize_state",
+    "stage_controls",
     "kinetic_energy",
     "make_state",
     "fori",
@@ -192,6 +193,22 @@ def marine_derivative(
     return xp.concatenate([p_dot, q_dot, nu_dot])
 
 
+def stage_controls(u_mid: Array | None, u_end: Array | None, u: Array, substeps: int, size: int,
+                   check: bool = True) -> tuple[Array, Array] | None:
+    """``(u_mid, u_end)`` for a step whose controls vary over it (both given, one substep), ``None`` for held
+    controls; ``check`` validates their shapes ``(size,)``."""
+    if u_mid is None and u_end is None:
+        return None
+    if u_mid is None or u_end is None or substeps != 1:
+        raise ValueError(f"controls that vary over the step need both u_mid and u_end and substeps=1, got "
+                         f"u_mid={'set' if u_mid is not None else None}, u_end={'set' if u_end is not None else None}, "
+                         f"substeps={substeps}")
+    if check:
+        u_mid = check_array("u_mid", u_mid, (size,))
+        u_end = check_array("u_end", u_end, (size,))
+    return u_mid, u_end
+
+
 def normalize_state(x: Array) -> Array:
     """Renormalise the quaternion of a 13-state (applied after each integration step)."""
     xp = namespace(x)
@@ -234,21 +251,34 @@ _RK4_C = (0.0, 0.5, 0.5, 1.0)  # classical RK4 nodes
 _RK4_B = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)  # and weights
 
 
-def rk4(f: Any, x: Array, h: Any, args: tuple, xp: Any, finite_guard: bool = False) -> Array:
+def rk4(f: Any, x: Array, h: Any, args: tuple, xp: Any, finite_guard: bool = False,
+        inputs_mid_end: tuple[Array, Array] | None = None) -> Array:
     """One classical RK4 step ``x + h sum_i b_i k_i`` of ``x_dot = f(x, *args)`` (args held), written as a
     loop over the four stages (:func:`fori`: JAX traces the derivative once instead of four times).
 
+    ``inputs_mid_end = (u_mid, u_end)``: the first argument varies over the step; ``args[0]`` is its value at
+    t, ``u_mid`` at t + h/2 (stages 2, 3) and ``u_end`` at t + h (stage 4) (4th order for a smooth input).
     ``finite_guard``: non-finite stage inputs and results are replaced by 1e3, so that a blown-up state never
     raises inside numpy (the caller detects divergence itself)."""
     c = xp.asarray(_RK4_C, dtype=x.dtype) if xp is not np else _RK4_C
     b = xp.asarray(_RK4_B, dtype=x.dtype) if xp is not np else _RK4_B
+
+    def stage_args(i: Any) -> tuple:
+        if inputs_mid_end is None:
+            return args
+        u_mid, u_end = inputs_mid_end
+        if xp is np:
+            u = args[0] if i == 0 else (u_end if i == 3 else u_mid)
+        else:
+            u = xp.where(i == 0, args[0], xp.where(i == 3, u_end, u_mid))
+        return (u,) + tuple(args[1:])
 
     def stage(i, carry):
         k, acc = carry
         xs = x + (c[i] * h) * k
         if finite_guard:
             xs = xp.where(xp.isfinite(xs), xs, 1e3)
-        k = f(xs, *args)
+        k = f(xs, *stage_args(i))
         return k, acc + b[i] * k
 
     zero = xp.zeros_like(x)

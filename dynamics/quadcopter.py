@@ -39,6 +39,7 @@ w_dot = tau with closed-form 3x3 LU factors computed once per call (no LAPACK ca
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from typing import Any
@@ -418,17 +419,26 @@ class _Held:
         self.A = allocation_matrix(params)
         self.J = xp.asarray(params.inertia)
         self.J_lu = _lu3(self.J)
+        self._set_speeds(xp, w, params)
+        self.wind = None if wind_world is None else _components(wind_world, 3)
+        self.f_ext = None if f_ext_world is None else _components(f_ext_world, 3)
+        self.tau_ext = None if tau_ext_body is None else _components(tau_ext_body, 3)
+        self.vbat = vbat
+        self.effects = bool(getattr(params, "effects", None))
+
+    def _set_speeds(self, xp: Any, w: Array, params: QuadParams) -> None:
         wc = xp.maximum(w, 0.0)
         self.w2 = wc * wc
         # without thrust-stage effects A w^2 does not depend on the state: once per call, not per RK4 stage
         self.Aw2 = None if has_stage(params, THRUST_STAGE) else _components(self.A @ self.w2, 4)
         self.wsum = xp.sum(wc)
         self.h_rotor = params.J_r * xp.sum(_spin(xp, params) * wc)
-        self.wind = None if wind_world is None else _components(wind_world, 3)
-        self.f_ext = None if f_ext_world is None else _components(f_ext_world, 3)
-        self.tau_ext = None if tau_ext_body is None else _components(tau_ext_body, 3)
-        self.vbat = vbat
-        self.effects = bool(getattr(params, "effects", None))
+
+    def with_speeds(self, xp: Any, w: Array, params: QuadParams) -> "_Held":
+        """A copy holding the rotor speeds ``w`` (4,) [rad/s] instead (the other inputs and J's factors shared)."""
+        other = copy.copy(self)
+        other._set_speeds(xp, w, params)
+        return other
 
 
 def _matvec(xp: Any, M: Any, u: Vec, transpose: bool = False) -> Vec:
@@ -540,12 +550,17 @@ def quad_step(
     vbat: Array | None = None,
     substeps: int = 1,
     method: str = "rk4",
+    w_mid: Array | None = None,
+    w_end: Array | None = None,
 ) -> Array:
-    """Advance the state by ``dt`` [s] with inputs held constant (zero-order hold).
+    """Advance the state by ``dt`` [s] with inputs held constant (zero-order hold), or with rotor speeds that
+    vary over the step.
 
     ``substeps`` equal steps of ``method`` ("rk4" default, or "euler"), the quaternion renormalised after each.
     Arguments as in :func:`quad_derivative`; the allocation, the LU factors of J and (without thrust-stage
-    effects) A w^2 are computed once per call.
+    effects) A w^2 are computed once per call. ``w_mid`` / ``w_end`` (4,): the rotor speeds at t + dt/2 and
+    t + dt (``w`` is then the speed at t; RK4, one substep), e.g. a motor lag's exact output at the RK4 stage
+    times, which keeps the step 4th order where holding one speed over it is 1st order.
     """
     x, w, wind_world, f_ext_world, tau_ext_body, vbat = _check_inputs(x, w, wind_world, f_ext_world, tau_ext_body, vbat)
     dt = check_array("dt", dt, ())
@@ -553,8 +568,13 @@ def quad_step(
         raise ValueError(f"dt must be positive [s], got {float(dt):g}")
     xp = namespace(x, w, params, dt, wind_world, f_ext_world, tau_ext_body, vbat)
     held = _Held(xp, w, params, wind_world, f_ext_world, tau_ext_body, vbat)
+    stages: dict[str, Any] = {}
+    for name, w_t in (("args_mid", w_mid), ("args_end", w_end)):
+        if w_t is not None:
+            w_t = check_array(name.replace("args", "w"), w_t, (4,))
+            stages[name] = (held.with_speeds(xp, w_t, params), params, xp)
     s = integrate(_derivative, _components(x, STATE_SIZE), dt, held, params, xp, substeps=substeps, method=method,
-                  normalize=_normalize_components)
+                  normalize=_normalize_components, **stages)
     return stack(xp, list(s))
 
 

@@ -495,8 +495,12 @@ def rov_step(
     substeps: int = 1,
     consts: ROVConstants | None = None,
     check: bool = True,
+    u_mid: Array | None = None,
+    u_end: Array | None = None,
 ) -> Array:
-    """Advance the 13-state by dt [s] with RK4 (``substeps`` equal steps), thrust u [N] and current held.
+    """Advance the 13-state by dt [s] with RK4 (``substeps`` equal steps), thrust u [N] and current held, or
+    with thrusts that vary over the step: ``u_mid`` / ``u_end`` are the thrusts at t + dt/2 and t + dt (``u`` at
+    t; one substep), e.g. the thruster lags' exact outputs at the RK4 stage times.
 
     Effects of ``params.effects`` act as in :func:`rov_derivative`. The constants (:func:`rov_constants`,
     or ``consts``) and the thrust wrench are computed once and reused in every stage and substep; under JAX
@@ -509,13 +513,19 @@ def rov_step(
     x, u, v_c_n, a_c_n = _check_inputs(x, u, v_c_n, a_c_n, check)
     if check and isinstance(dt, (int, float)) and not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be positive and finite, got {dt}")
+    varying = marine.stage_controls(u_mid, u_end, u, substeps, int(np.shape(u)[0]), check)
     xp = namespace(x, u, params, v_c_n, a_c_n)
     c = rov_constants(params, xp) if consts is None else consts
-    tau = c.B_T @ thruster_forces(u, params, c)  # zero-order hold over the step
+
+    def wrench(f: Array) -> Array:
+        return c.B_T @ thruster_forces(f, params, c)
+
+    tau = wrench(u)  # zero-order hold over the step (or the wrench at t)
     args = (tau, c, with_current_offset(v_c_n, params), a_c_n)
+    tau_mid_end = None if varying is None else (wrench(varying[0]), wrench(varying[1]))
     h = dt / substeps
 
     def sub(j: Any, y: Array) -> Array:
-        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, args, xp))
+        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, args, xp, inputs_mid_end=tau_mid_end))
 
     return sub(0, x) if substeps == 1 else marine.fori(int(substeps), sub, x, xp)

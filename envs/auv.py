@@ -13,12 +13,14 @@ Neither Fossen nor Prestero (2001) gives a fin slew rate; the 20 deg/s default :
 assumption (a full 40 deg reversal then takes >= 2 s, the order of the 1 s lag). The propeller has no rate
 limit by default (``propeller_rate_limit``).
 
-Choice of the control period (documented defaults ``dt = 0.1 s``, ``substeps = 5``):
+Choice of the control period (documented defaults ``dt = 0.1 s``, ``substeps = 2``):
 
-* RK4 substep h = dt / substeps = 0.02 s = :data:`sixdof.dynamics.auv.DEFAULT_DT`: the fastest modes at cruise
-  (roll 6.4 1/s, fin-damped yaw/sway and heave/pitch <= 13 1/s, see :mod:`sixdof.dynamics.auv`) give
-  |lambda| h <= 0.27, far inside RK4's stability limit (2.78). The actuator lags are integrated exactly on
-  every substep.
+* RK4 substep h = dt / substeps = 0.05 s: the fastest modes at cruise (roll 6.4 1/s, fin-damped yaw/sway and
+  heave/pitch <= 13 1/s, see :mod:`sixdof.dynamics.auv`) give |lambda| h <= 0.65, inside RK4's stability limit
+  (2.78). The actuator lags are solved exactly and feed every RK4 stage at its own time
+  (``actuator_sampling="stages"``); the env step's error is then 0.07 x the noise of one gyro sample at 2
+  substeps (0.21 x at 1; tests/test_step_convergence.py). Holding the end-of-substep output over the
+  substep (``actuator_sampling="end"``, the scheme before) is first order: 1.9 x that noise at 5 substeps.
 * The fins and the propeller respond with tau = 1 s, so 10 Hz gives 10 commands per actuator time constant;
   faster commands would be filtered away by the actuators. The loops an agent closes are slow: Fossen's REMUS
   pitch autopilot is designed for w = 0.8 rad/s and the heading loop for 0.1 rad/s (MSS ``SIMremus100.m``,
@@ -35,7 +37,14 @@ import numpy as np
 
 from sixdof.dynamics import auv as av
 from sixdof.dynamics import marine
-from sixdof.dynamics.actuators import ActuatorParams, ActuatorState, actuator_init, actuator_step
+from sixdof.dynamics.actuators import (
+    ActuatorParams,
+    ActuatorState,
+    actuator_init,
+    actuator_stage_outputs,
+    check_actuator_sampling,
+    stage_mean,
+)
 from sixdof.dynamics.backend import namespace, stack
 from sixdof.dynamics.disturbances.current import (
     CURRENT_NOISE_SIZE,
@@ -195,7 +204,8 @@ class AUVTaskParams:
     smoothness_penalty: float = 0.05  # x |a - a_prev|^2 / (4 n_a)
     energy_penalty: float = 0.05  # x P / P_max
     dt: float = static_field(0.1)  # s, control period
-    substeps: int = static_field(5)  # RK4 substeps per control period
+    substeps: int = static_field(2)  # RK4 substeps per control period
+    actuator_sampling: str = static_field("stages")  # lag outputs at the RK4 stage times ("end": held)
     mode: str = static_field("depth")
     actuators: tuple = static_field(("stern",))  # controlled channels, a subset of ACTUATORS in that order
     sensor_noise: bool = static_field(True)  # noise, biases, drifts on/off
@@ -224,6 +234,7 @@ class AUVTaskParams:
         require_positive("dt", self.dt, "s")
         if isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer)) or self.substeps < 1:
             raise ValueError(f"substeps must be an int >= 1, got {self.substeps!r}")
+        check_actuator_sampling(self.actuator_sampling)
         if self.actuator.n_channels != 3:
             raise ValueError(f"parameter actuator must have 3 channels (rudder, stern, propeller), got "
                              f"{self.actuator.n_channels}")
@@ -311,7 +322,7 @@ class AUVTask:
     info_keys = INFO_KEYS
 
     def __init__(self, mode: str = "depth", actuators: tuple[str, ...] | None = None, dt: float = 0.1,
-                 substeps: int = 5, sensor_noise: bool = True, sensor_timing: bool = True, actuator_lag: bool = True,
+                 substeps: int = 2, sensor_noise: bool = True, sensor_timing: bool = True, actuator_lag: bool = True,
                  current: bool = True, current_speed: float = 0.5, current_speed_min: float = 0.0,
                  current_speed_std: float = 0.05, current_direction_std: float = 0.2, current_tau: float = 60.0,
                  fin_tau: float = FIN_TAU, fin_rate_limit: float = FIN_RATE_LIMIT, propeller_tau: float = PROPELLER_TAU,
@@ -571,11 +582,14 @@ class AUVTask:
 
         def substep(j, carry):
             x, act, energy = carry
-            act, u_act = actuator_step(act, cmd, params.actuator, h)
+            # fin and propeller lag outputs at the RK4 stage times (exact), or the end value held
+            act, u_act, u_mid, u_end = actuator_stage_outputs(act, cmd, params.actuator, h, params.actuator_sampling)
             v_c = v_c0 + a_c * ((j + 0.5) * h)  # current at the substep midpoint (the model adds current_ned)
             u_r = x[7] - quat_to_rotmat(x[3:7])[:, 0] @ with_current_offset(v_c, veh)  # surge through the water
-            x = av.auv_step(x, u_act, veh, h, v_c, a_c, consts=consts, check=False, finite_guard=True)
-            return x, act, energy + self._shaft_power(u_act[2], u_r, veh) * h
+            x = av.auv_step(x, u_act, veh, h, v_c, a_c, consts=consts, check=False, finite_guard=True, u_mid=u_mid,
+                            u_end=u_end)
+            p_shaft = stage_mean(lambda ut: self._shaft_power(ut[2], u_r, veh), u_act, u_mid, u_end)
+            return x, act, energy + p_shaft * h
 
         x, act, e_step = marine.fori(n_sub, substep, (s.x, s.act, xp.zeros((), dtype=s.x.dtype)), xp)
         power = e_step / dt
@@ -762,9 +776,11 @@ _END = """
 _ARGS = """
     Arguments (``gymnasium.make(id, **kwargs)`` or ``make_vec``):
         actuators: the commanded channels (default {acts}).
-        dt (0.1 s) and substeps (5): control period and RK4 substeps. h = 0.02 s keeps |lambda| h <= 0.27 for
+        dt (0.1 s) and substeps (2): control period and RK4 substeps. h = 0.05 s keeps |lambda| h <= 0.65 for
             the fastest (13 1/s) modes; 10 Hz gives 10 commands per actuator time constant (1 s) and is > 70x
             the 0.8 rad/s pitch loop of Fossen's REMUS autopilot (see :mod:`sixdof.envs.auv`).
+            actuator_sampling ("stages": the lags' exact outputs at the RK4 stage times; "end": the
+            end-of-substep output held, 1st order; with substeps=5 the trajectories before the stage sampling).
         sensor_noise (True): sensor noise, biases, drifts; sensor_timing (True): sensor rates, latency, dropout
             (False: a fresh sample every step); with both False the observation is computed exactly from the
             true state. sensor_noise_scale (1): multiplies every sensor noise level; sensor_latency_steps (0):
@@ -838,7 +854,9 @@ class AUVDepthEnv(SixDofEnv):
         episode mean plus a draw from the stationary Gauss-Markov law.
 """ + _END.format(success="", steps=600, secs=60) + _ARGS.format(acts='("stern",)') + """
     Version History:
-        v0: initial release (sixdof 0.1.0); 600 steps (60 s) per episode.
+        v0: initial release (sixdof 0.1.0); 600 steps (60 s) per episode. Before the release: the actuator
+            lags feed the RK4 stages at their times and substeps 5 -> 2 (``actuator_sampling="end",
+            substeps=5`` gives the earlier trajectories).
     """
     __init__ = _make("depth")[0]
 
@@ -870,7 +888,9 @@ class AUVHeadingEnv(SixDofEnv):
         rpm; current as in AUVDepth but across the course.
 """ + _END.format(success="", steps=600, secs=60) + _ARGS.format(acts='("rudder",)') + """
     Version History:
-        v0: initial release (sixdof 0.1.0); 600 steps (60 s) per episode.
+        v0: initial release (sixdof 0.1.0); 600 steps (60 s) per episode. Before the release: the actuator
+            lags feed the RK4 stages at their times and substeps 5 -> 2 (``actuator_sampling="end",
+            substeps=5`` gives the earlier trajectories).
     """
     __init__ = _make("heading")[0]
 
@@ -904,7 +924,9 @@ class AUVWaypointEnv(SixDofEnv):
 """ + _END.format(success=", or (success) all 4 waypoints reached", steps=1500, secs=150) \
         + _ARGS.format(acts='("rudder", "stern", "propeller")') + """
     Version History:
-        v0: initial release (sixdof 0.1.0); 1500 steps (150 s) per episode.
+        v0: initial release (sixdof 0.1.0); 1500 steps (150 s) per episode. Before the release: the actuator
+            lags feed the RK4 stages at their times and substeps 5 -> 2 (``actuator_sampling="end",
+            substeps=5`` gives the earlier trajectories).
     """
     __init__ = _make("waypoint")[0]
 

@@ -13,7 +13,14 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from sixdof.dynamics import quadcopter as qd
-from sixdof.dynamics.actuators import ActuatorParams, ActuatorState, actuator_init, actuator_step
+from sixdof.dynamics.actuators import (
+    ActuatorParams,
+    ActuatorState,
+    actuator_init,
+    actuator_stage_outputs,
+    check_actuator_sampling,
+    stage_mean,
+)
 from sixdof.dynamics.backend import Array, namespace, stack
 from sixdof.dynamics.battery import BatteryParams, battery_step, crazyflie_battery, iris_battery
 from sixdof.dynamics.disturbances.wind import (
@@ -95,7 +102,8 @@ class QuadTaskParams:
     success_bonus: float = 10.0  # added once when the last waypoint is reached
     battery_soc0: float = 1.0  # -, battery state of charge at reset (1 = full)
     dt: float = static_field(0.01)  # s, control period (100 Hz, the Crazyflie's position-loop rate)
-    substeps: int = static_field(2)  # RK4 physics substeps per control period (5 ms each)
+    substeps: int = static_field(1)  # RK4 physics substeps per control period (10 ms each)
+    actuator_sampling: str = static_field("stages")  # motor lag output at the RK4 stage times ("end": held)
     mode: str = static_field("hover")
     control: str = static_field("rotor_speeds")
     sensor_noise: bool = static_field(True)
@@ -118,6 +126,7 @@ class QuadTaskParams:
         require_positive("dt", self.dt, "s")
         if int(self.substeps) < 1:
             raise ValueError(f"substeps must be >= 1, got {self.substeps}")
+        check_actuator_sampling(self.actuator_sampling)
         for n in ("wind_speed_max", "velocity_noise_std", "attitude_noise_std", "start_offset", "start_tilt",
                   "start_speed", "start_rate"):
             require_nonnegative(n, getattr(self, n))
@@ -161,7 +170,7 @@ class QuadTask:
     vehicle_derived = ("motor", "battery")  # rebuilt from the vehicle when only vehicle params are given
 
     def __init__(self, mode: str = "hover", vehicle: str = "crazyflie", control: str = "rotor_speeds",
-                 dt: float = 0.01, substeps: int = 2, sensor_noise: bool = True, motor_lag: bool = True,
+                 dt: float = 0.01, substeps: int = 1, sensor_noise: bool = True, motor_lag: bool = True,
                  wind: bool = True, wind_speed: float = 0.5, turbulence_sigma: float | None = None,
                  gust_amplitude: float = 0.0, gust_start: float = 2.0, gust_duration: float = 1.0,
                  sensor_latency_steps: int = 0, observe_rotors: bool = False, **overrides: Any):
@@ -326,11 +335,12 @@ class QuadTask:
 
         def substep(carry):
             x, motor, power, soc, _ = carry
-            motor, w = actuator_step(motor, w_cmd, params.motor, h)
-            p_shaft = xp.sum(veh.k_Q * w**3)  # W, rotor shaft power (sea-level k_Q)
+            # rotor speeds at the RK4 stage times (the lag's exact solution), or the end value held
+            motor, w, w_mid, w_end = actuator_stage_outputs(motor, w_cmd, params.motor, h, params.actuator_sampling)
+            p_shaft = stage_mean(lambda wt: xp.sum(veh.k_Q * wt**3), w, w_mid, w_end)  # W, shaft power (sea-level k_Q)
             soc, vbat = battery_step(soc, p_shaft, params.battery, h)
             # the vehicle's effects (params.vehicle.effects) act inside quad_step
-            x = qd.quad_step(x, w, veh, h, wind_world=wind, vbat=vbat)
+            x = qd.quad_step(x, w, veh, h, wind_world=wind, vbat=vbat, w_mid=w_mid, w_end=w_end)
             return x, motor, power + p_shaft / params.substeps, soc, vbat
 
         zero = xp.zeros((), dtype=s.x.dtype)
@@ -397,8 +407,11 @@ _COMMON_ARGS = """
         control: "rotor_speeds" (default; action i -> squared speed fraction of rotor i, Crazyflie order M1..M4)
             or "ctbr" (action 0 -> collective thrust 0..4 k_T w_max^2, actions 1..3 -> body rates
             +-max_rate_cmd rad/s, tracked by a proportional body-rate loop on the gyro).
-        dt (0.01 s) and substeps (2): control period and RK4 substeps (5 ms, well below the 12.5-25 ms motor
-            time constants and the ~0.02 s fastest rigid-body mode under control).
+        dt (0.01 s) and substeps (1): control period and RK4 substeps. The motor lag's exact output feeds
+            every RK4 stage at its own time (``actuator_sampling="stages"``), so the env step is 4th order:
+            its error at the defaults is 0.05 x the noise of one gyro sample (tests/test_step_convergence.py).
+            actuator_sampling="end" holds the end-of-substep speed over the substep instead (1st order; with
+            substeps=2 the trajectories of sixdof before the stage sampling, 80 x that noise).
         sensor_noise, motor_lag, wind (bool, default True): switch noise, the motor lag and wind off.
         wind_speed (0.5 m/s): maximum mean wind speed; turbulence_sigma (None: 0.15/0.15/0.08 m/s Dryden);
         gust_amplitude (0 m/s), gust_start (2 s), gust_duration (1 s): a 1-cosine gust along x.
@@ -488,7 +501,9 @@ class QuadHoverEnv(SixDofEnv):
         U(-0.3, 0.3) rad, yaw U(-pi, pi), body rates U(-1, 1) rad/s, rotors at hover speed.
 """ + _COMMON_ARGS + """
     Version History:
-        v0: initial release (sixdof 0.1.0); 500 steps (5 s) per episode.
+        v0: initial release (sixdof 0.1.0); 500 steps (5 s) per episode. Before the release: the motor lag
+            feeds the RK4 stages at their times and substeps 2 -> 1 (``actuator_sampling="end", substeps=2``
+            gives the earlier trajectories).
     """
     __init__ = _make("hover")[0]
 
@@ -509,7 +524,9 @@ class QuadWaypointEnv(SixDofEnv):
     Starting State: as QuadHover, around the first waypoint.
 """ + _COMMON_ARGS + """
     Version History:
-        v0: initial release (sixdof 0.1.0); 1500 steps (15 s) per episode.
+        v0: initial release (sixdof 0.1.0); 1500 steps (15 s) per episode. Before the release: the motor
+            lag feeds the RK4 stages at their times and substeps 2 -> 1 (``actuator_sampling="end",
+            substeps=2`` gives the earlier trajectories).
     """
     __init__ = _make("waypoint")[0]
 
@@ -530,7 +547,9 @@ class QuadTrackEnv(SixDofEnv):
     Starting State: as QuadHover, around the reference's initial point.
 """ + _COMMON_ARGS + """
     Version History:
-        v0: initial release (sixdof 0.1.0); 1000 steps (10 s) per episode.
+        v0: initial release (sixdof 0.1.0); 1000 steps (10 s) per episode. Before the release: the motor
+            lag feeds the RK4 stages at their times and substeps 2 -> 1 (``actuator_sampling="end",
+            substeps=2`` gives the earlier trajectories).
     """
     __init__ = _make("track")[0]
 

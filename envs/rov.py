@@ -6,13 +6,16 @@ thruster dynamics (saturation, slew-rate limit, first-order lag), a Gauss-Markov
 depth, DVL A50, IMU, magnetometer compass). :class:`ROVStationKeepEnv` / :class:`ROVStationKeepVectorEnv`
 are the Gymnasium shells; the env docstring is the user manual.
 
-Choice of the control period (documented defaults ``dt = 0.1 s``, ``substeps = 5``):
+Choice of the control period (documented defaults ``dt = 0.1 s``, ``substeps = 3``):
 
-* RK4 substep h = dt / substeps = 0.02 s = :data:`sixdof.dynamics.rov.DEFAULT_DT`. The fastest mode of the
-  vehicle is the damping-dominated roll rate at full actuation, lambda = 29 1/s (see
-  :mod:`sixdof.dynamics.rov`), so lambda h = 0.58, well inside RK4's stability limit 2.785 and accurate.
-* The thrusters respond in ~0.1 s (time constant ``thruster_tau``, below); the thruster lag is integrated
-  exactly on every substep, so the thrust varies continuously inside a control period.
+* RK4 substep h = dt / substeps = 33 ms. The fastest mode of the vehicle is the damping-dominated roll rate at
+  full actuation, lambda = 29 1/s (see :mod:`sixdof.dynamics.rov`), so lambda h = 0.97, inside RK4's stability
+  limit 2.785.
+* The thrusters respond in ~0.1 s (time constant ``thruster_tau``, below); the thruster lag is solved exactly
+  and its output feeds every RK4 stage at its own time (``actuator_sampling="stages"``), so the thrust varies
+  continuously inside a control period. The env step's error is then 0.10 x the noise of one gyro sample at 3
+  substeps (0.36 x at 2; tests/test_step_convergence.py); holding the end-of-substep thrust over the substep
+  (``actuator_sampling="end"``, the scheme before) is first order: 147 x that noise at 5 substeps.
 * The modes that need feedback are slow: the roll/pitch restoring oscillations are 1.7 / 1.9 rad/s, the
   position/heading loops of a station keeper have bandwidths below ~1 rad/s, and the position fix arrives at
   1 Hz. A 10 Hz control rate is >30x the fastest of these and equals the thruster time constant (commands
@@ -30,7 +33,14 @@ import numpy as np
 
 from sixdof.dynamics import marine
 from sixdof.dynamics import rov as rv
-from sixdof.dynamics.actuators import ActuatorParams, ActuatorState, actuator_init, actuator_step
+from sixdof.dynamics.actuators import (
+    ActuatorParams,
+    ActuatorState,
+    actuator_init,
+    actuator_stage_outputs,
+    check_actuator_sampling,
+    stage_mean,
+)
 from sixdof.dynamics.backend import namespace, stack
 from sixdof.dynamics.disturbances.current import (
     CURRENT_NOISE_SIZE,
@@ -185,7 +195,8 @@ class ROVTaskParams:
     thruster_power_max: float = T200_POWER_MAX_16V  # W per thruster at full thrust
     terminal_penalty: float = 10.0  # subtracted once when the episode terminates
     dt: float = static_field(0.1)  # s, control period
-    substeps: int = static_field(5)  # RK4 substeps per control period
+    substeps: int = static_field(3)  # RK4 substeps per control period
+    actuator_sampling: str = static_field("stages")  # thruster lag outputs at the RK4 stage times ("end": held)
     control: str = static_field("thrusters")  # "thrusters" (8) or "wrench" (6)
     sensor_noise: bool = static_field(True)  # noise, biases, drifts on/off
     current_on: bool = static_field(True)  # ocean current on/off
@@ -207,6 +218,7 @@ class ROVTaskParams:
         require_positive("dt", self.dt, "s")
         if isinstance(self.substeps, bool) or not isinstance(self.substeps, (int, np.integer)) or self.substeps < 1:
             raise ValueError(f"substeps must be an int >= 1, got {self.substeps!r}")
+        check_actuator_sampling(self.actuator_sampling)
         if self.thruster.n_channels != N_THR:
             raise ValueError(f"parameter thruster must have {N_THR} channels, got {self.thruster.n_channels}")
         if np.shape(self.alloc_pinv) != (N_THR, 6) or np.shape(self.wrench_max) != (6,):
@@ -258,7 +270,7 @@ class ROVTask:
 
     info_keys = INFO_KEYS
 
-    def __init__(self, control: str = "thrusters", dt: float = 0.1, substeps: int = 5, sensor_noise: bool = True,
+    def __init__(self, control: str = "thrusters", dt: float = 0.1, substeps: int = 3, sensor_noise: bool = True,
                  sensor_timing: bool = True, thruster_lag: bool = True, current: bool = True,
                  current_speed: float = 0.3, current_speed_min: float = 0.0, current_speed_std: float = 0.05,
                  current_direction_std: float = 0.2, current_tau: float = 60.0, thruster_tau: float = T200_TAU,
@@ -443,10 +455,11 @@ class ROVTask:
 
         def substep(j, carry):
             x, thr, power = carry
-            thr, f = actuator_step(thr, f_cmd, params.thruster, h)
+            # thruster lag outputs at the RK4 stage times (exact), or the end value held over the substep
+            thr, f, f_mid, f_end = actuator_stage_outputs(thr, f_cmd, params.thruster, h, params.actuator_sampling)
             v_c = v_c0 + a_c * ((j + 0.5) * h)  # current at the substep midpoint (the model adds current_ned)
-            x = rv.rov_step(x, f, veh, h, v_c, a_c, consts=consts, check=False)  # thrust held over the substep
-            return x, thr, power + self._power(f, params) / n_sub
+            x = rv.rov_step(x, f, veh, h, v_c, a_c, consts=consts, check=False, u_mid=f_mid, u_end=f_end)
+            return x, thr, power + stage_mean(lambda ft: self._power(ft, params), f, f_mid, f_end) / n_sub
 
         x, thr, power = marine.fori(n_sub, substep, (s.x, s.thruster, xp.zeros((), dtype=s.x.dtype)), xp)
         # sensors (fed a finite copy of the truth: a diverged step is discarded by the shell anyway)
@@ -623,9 +636,11 @@ class ROVStationKeepEnv(SixDofEnv):
 
     Arguments (``gymnasium.make("ROVStationKeep-v0", **kwargs)`` or ``make_vec``):
         control: "thrusters" (default, 8 commands) or "wrench" (6-D body wrench through the allocation).
-        dt (0.1 s) and substeps (5): control period and RK4 substeps (h = 0.02 s keeps lambda h <= 0.58 for
+        dt (0.1 s) and substeps (3): control period and RK4 substeps (h = 33 ms keeps lambda h <= 0.97 for
             the fastest, 29 1/s, mode; 10 Hz is the thruster time constant and >30x the slow modes that
-            need feedback; see :mod:`sixdof.envs.rov`).
+            need feedback; see :mod:`sixdof.envs.rov`). actuator_sampling ("stages": the thruster lag's exact
+            output at the RK4 stage times; "end": the end-of-substep thrust held, 1st order; with substeps=5
+            the trajectories before the stage sampling).
         sensor_noise (True): noise, biases, drifts; sensor_timing (True): sensor rates, latency, dropout
             (False: a fresh sample every step); thruster_lag (True): the first-order lag (the slew-rate limit
             and saturation stay); current (True): the ocean current.
@@ -658,7 +673,9 @@ class ROVStationKeepEnv(SixDofEnv):
         divergence_reward (-10).
 
     Version History:
-        v0: initial release (sixdof 0.1.0); 1000 steps (100 s) per episode.
+        v0: initial release (sixdof 0.1.0); 1000 steps (100 s) per episode. Before the release: the
+            thruster lag feeds the RK4 stages at their times and substeps 5 -> 3 (``actuator_sampling="end",
+            substeps=5`` gives the earlier trajectories).
     """
 
     __init__ = _make()[0]

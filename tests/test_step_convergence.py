@@ -18,11 +18,13 @@ hold an action): from a manoeuvring state, integrated over 1-5 s with the env's 
   sample of the env's own sensor of it (from the env's default parameters), so an agent cannot see the
   integration error. The smallest substep count meeting the bound is measured and printed.
 
-Env step (``task.step``): the envs run the actuator lag (motors, fins, thrusters; exact over a substep) once
-per substep and hold its end-of-substep output over that substep's RK4 step, a zero-order hold whose error is
-first order in the substep. That is measured on the tasks themselves (sensor noise off, the same disturbance
-samples for every substep count) against a 32x reference (which makes the finest count's error read 25 % low)
-and printed with the same bounds; the test requires convergence only.
+Env step (``task.step``): the envs solve the actuator lag (motors, fins, thrusters) exactly and feed its
+output at the RK4 stage times (t, t + h/2, t + h) to the stages (``actuator_sampling="stages"``, the default).
+Measured on the tasks themselves (sensor noise off, the same disturbance samples for every substep count)
+against a 32x reference and printed with the same bounds: (c) the env default's error is below the bound and
+the step converges at order >= 1.8 (4 for the quad; 2 for the marine tasks, whose current is held at the
+substep midpoint); (d) the scheme before, the end-of-substep output held over the substep
+(``actuator_sampling="end"``), is first order, and its error at the default substeps is larger.
 
 Run with ``-s`` to see the tables.
 """
@@ -360,8 +362,8 @@ def task_trajectory(task: Any, actions: Callable[[Any, int], np.ndarray], steps:
     return np.asarray(xs)
 
 
-def _quad_task(n: int) -> Any:
-    return QuadTask(mode="hover", substeps=n, sensor_noise=False)
+def _quad_task(n: int, sampling: str = "stages") -> Any:
+    return QuadTask(mode="hover", substeps=n, sensor_noise=False, actuator_sampling=sampling)
 
 
 def _quad_actions() -> Callable[[Any, int], np.ndarray]:
@@ -382,9 +384,11 @@ def _rov_actions() -> Callable[[Any, int], np.ndarray]:
 
 TASKS = {  # name -> (task for n substeps, actions, control periods, groups, bounds)
     "quad": (_quad_task, _quad_actions, 100, QUAD_GROUPS, quad_bounds),
-    "auv": (lambda n: AUVTask(mode="waypoint", substeps=n, sensor_noise=False), _auv_actions, 20, MARINE_GROUPS,
+    "auv": (lambda n, sampling="stages": AUVTask(mode="waypoint", substeps=n, sensor_noise=False,
+                                                 actuator_sampling=sampling), _auv_actions, 20, MARINE_GROUPS,
             auv_bounds),
-    "rov": (lambda n: ROVTask(substeps=n, sensor_noise=False), _rov_actions, 30, MARINE_GROUPS, rov_bounds),
+    "rov": (lambda n, sampling="stages": ROVTask(substeps=n, sensor_noise=False, actuator_sampling=sampling),
+            _rov_actions, 30, MARINE_GROUPS, rov_bounds),
 }
 TASK_REF_FACTOR = 32
 
@@ -401,16 +405,22 @@ def test_env_step_converges(name):
     for n in ns:
         tr = task_trajectory(make(n), act, steps)
         err[n], rms_err[n] = errors(tr, ref, groups), rms(tr, ref)
-    _print_table(f"{name} env task.step (actuator lag held per substep + RK4), reference {S * TASK_REF_FACTOR} "
-                 "substeps", dt, S, steps, err, bounds, rms_err)
+    _print_table(f"{name} env task.step (actuator lag at the RK4 stage times + RK4), reference "
+                 f"{S * TASK_REF_FACTOR} substeps", dt, S, steps, err, bounds, rms_err)
     ratio, g = worst_ratio(err[S], bounds)
     order = fitted_order(ns, [rms_err[n] for n in ns])
-    ok = [n for n in ns if worst_ratio(err[n], bounds)[0] < 1.0]
-    est = f"{min(ok)}" if ok else f"~{S * ratio:.0f} (first order: env substeps x error/bound)"
-    print(f"  {name}: env setting {ratio:.2e} x the sensor noise ({g}); fitted order {order:.2f}; smallest substeps "
-          f"below the bound: {est}")
+    # (d) the end-of-substep hold (the scheme before) at the default substeps and twice them
+    held = {n: task_trajectory(make(n, "end"), act, steps) for n in (S, 2 * S)}
+    held_rms = {n: rms(tr, ref) for n, tr in held.items()}
+    held_ratio, held_g = worst_ratio(errors(held[S], ref, groups), bounds)
+    held_order = math.log2(held_rms[S] / held_rms[2 * S])
+    print(f"  {name}: env setting {ratio:.2e} x the sensor noise ({g}); fitted order {order:.2f}. "
+          f"End-of-substep hold: {held_ratio:.2e} x ({held_g}), order {held_order:.2f}")
     assert all(b < a for a, b in zip([rms_err[n] for n in ns], [rms_err[n] for n in ns][1:]))
-    assert order >= 0.5, order
+    assert ratio < 1.0, (ratio, g)
+    assert order >= 1.8, order
+    assert 0.5 <= held_order <= 1.5, held_order
+    assert rms_err[S] < held_rms[S], (rms_err[S], held_rms[S])
 
 
 def _env_substeps(name: str) -> int:
