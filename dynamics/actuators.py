@@ -252,13 +252,19 @@ def actuator_stage_outputs(state: ActuatorState, command: Array, params: Actuato
 
     The lag is solved exactly for any elapsed time, so these are the true outputs at the stage times and the
     RK4 step stays 4th order in dt; holding one sample over the step (``sampling="end"``: ``y_0`` is then the
-    end-of-step output and ``y_mid`` = ``y_end`` = None) is only 1st order."""
+    end-of-step output and ``y_mid`` = ``y_end`` = None) is only 1st order. ``y_0`` is the output just after t:
+    the state's output, except for a static actuator (``lag=False``) without a rate limit, which jumps to its
+    input at once."""
     check_actuator_sampling(sampling)
     new_state, y_end = actuator_step(state, command, params, dt)
     if sampling == "end":
         return new_state, y_end, None, None
     _, y_mid = actuator_step(state, command, params, 0.5 * dt)
-    return new_state, params.gain * state.output, y_mid, y_end
+    y_0 = params.gain * state.output
+    if not params.lag:  # a pure rate limiter follows its input at once (y(0+) = y_end) when it has no limit
+        xp = namespace(state, command, params)
+        y_0 = xp.where(xp.isfinite(params.rate_limit), y_0, y_end)
+    return new_state, y_0, y_mid, y_end
 
 
 def stage_mean(fn: Any, y_0: Array, y_mid: Array | None, y_end: Array | None) -> Array:

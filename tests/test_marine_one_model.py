@@ -3,7 +3,8 @@ effects of ``params.effects``, and every effect has the physics its registry ent
 
 Frames: NED world, FRD body. Noise, sensor timing and the env's own current are off where a trajectory is
 compared, so that the only difference between env and model is what the env does around the model
-(actuator dynamics, which the test replays with :func:`sixdof.dynamics.actuators.actuator_step`).
+(actuator dynamics, which the test replays with :func:`sixdof.dynamics.actuators.actuator_stage_outputs`:
+the lag's outputs at the RK4 stage times).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from sixdof.dynamics import auv as av
 from sixdof.dynamics import marine
 from sixdof.dynamics import marine_effects as me
 from sixdof.dynamics import rov as rv
-from sixdof.dynamics.actuators import actuator_step
+from sixdof.dynamics.actuators import actuator_stage_outputs
 from sixdof.dynamics.rotations import euler_to_quat, quat_to_rotmat
 
 QUIET = dict(sensor_noise=False, sensor_timing=False, current=False, backend="numpy")
@@ -69,8 +70,9 @@ def _env_replay(env_id: str, actions: np.ndarray, effects: dict, **kw):
         env.step(a.astype(np.float32))
         cmd = task.thrust_command(a, prm) if rov else task.command(a, prm)
         for _ in range(prm.substeps):
-            act, out = actuator_step(act, cmd, prm.thruster if rov else prm.actuator, h)
-            x = rv.rov_step(x, out, veh, h) if rov else av.auv_step(x, out, veh, h)
+            act, out, mid, end = actuator_stage_outputs(act, cmd, prm.thruster if rov else prm.actuator, h)
+            x = rv.rov_step(x, out, veh, h, u_mid=mid, u_end=end) if rov else av.auv_step(x, out, veh, h, u_mid=mid,
+                                                                                         u_end=end)
         x_env = np.asarray(u.state.task.x)
         err = max(err, float(np.max(np.abs(x_env - x))))
         moved = max(moved, float(np.max(np.abs(x_env[7:13] - np.asarray(s.x)[7:13]))))

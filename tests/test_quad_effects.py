@@ -46,7 +46,7 @@ def test_registry_covers_the_effects_with_valid_neutral_values():
 
 # ------------------------------------------------------------------------------- env == model, per effect
 def _replay_env(effects, backend, steps=30, low=False):
-    kw = dict(sensor_noise=False, wind=False, motor_lag=False, backend=backend)
+    kw = dict(sensor_noise=False, wind=False, motor_lag=False, backend=backend, substeps=2)
     if low or "ground_effect_gain" in effects:  # fly low so the ground effect matters
         kw.update(target_height=0.06, start_offset=0.0, start_speed=0.05, start_tilt=0.05)
     veh = qd.crazyflie(effects=effects)
