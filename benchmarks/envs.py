@@ -3,7 +3,8 @@ Gymnasium's default wrappers: TimeLimit, OrderEnforcing, PassiveEnvChecker) and 
 from ``gymnasium.make_vec`` at N = 1, 64, 1024, 4096, all effects on (sensor noise, actuator lag, disturbances).
 
 Run: ``python -m sixdof.benchmarks.envs [--quick] [--ids QuadHover-v0,...] [--sizes 1,64] [--graph | --graph-only]
-[--compile] [--cpu-devices 2]``.
+[--compile] [--cpu-devices 2] [--integration]``. ``--integration`` times each id with its default
+integration and with ``sixdof.envs.registration.earlier_integration(id)`` side by side.
 
 ``--compare crazyflow`` instead compares QuadHover-v0 with crazyflow 0.4.0's DroneReachPos-v0 (installed by the
 benchmark into ``benchmarks/.crazyflow-venv``, its own venv: crazyflow needs another JAX; run as a subprocess,
@@ -47,8 +48,9 @@ from sixdof.benchmarks.common import fmt_rate, median_rate, print_table
 from sixdof.envs.registration import ENV_IDS
 
 
-def single_rate(env_id: str, repeats: int, min_time: float, backend: str = "auto") -> float:
-    env = gym.make(env_id, backend=backend)
+def single_stepper(env_id: str, backend: str = "auto", **kwargs: Any) -> Callable[[], int]:
+    """``run()`` stepping a fresh ``gym.make`` env 100 times (pre-drawn random actions, reset at episode end)."""
+    env = gym.make(env_id, backend=backend, **kwargs)
     env.reset(seed=0)
     shape = cast(tuple[int, ...], env.action_space.shape)  # a Box
     acts = np.random.default_rng(0).uniform(-1, 1, size=(1000,) + shape).astype(np.float32)
@@ -63,11 +65,16 @@ def single_rate(env_id: str, repeats: int, min_time: float, backend: str = "auto
                 env.reset()
         return 100
 
-    return median_rate(run, repeats, min_time)
+    return run
 
 
-def vector_rate(env_id: str, n: int, repeats: int, min_time: float, num_shards: int | None = None) -> float:
-    venv = gym.make_vec(env_id, num_envs=n, num_shards=num_shards)
+def single_rate(env_id: str, repeats: int, min_time: float, backend: str = "auto") -> float:
+    return median_rate(single_stepper(env_id, backend), repeats, min_time)
+
+
+def vector_stepper(env_id: str, n: int, num_shards: int | None = None, **kwargs: Any) -> tuple[Callable[[], int], Any]:
+    """(``run()`` doing one step of a fresh ``make_vec`` env of ``n`` sub-envs, the env)."""
+    venv = gym.make_vec(env_id, num_envs=n, num_shards=num_shards, **kwargs)
     venv.reset(seed=0)
     shape = cast(tuple[int, ...], venv.single_action_space.shape)  # a Box
     acts = np.random.default_rng(0).uniform(-1, 1, size=(8, n) + shape).astype(np.float32)
@@ -79,9 +86,48 @@ def vector_rate(env_id: str, n: int, repeats: int, min_time: float, num_shards: 
         i["k"] += 1
         return n
 
+    return run, venv
+
+
+def vector_rate(env_id: str, n: int, repeats: int, min_time: float, num_shards: int | None = None) -> float:
+    run, venv = vector_stepper(env_id, n, num_shards)
     rate = median_rate(run, repeats, min_time)
     venv.close()
     return rate
+
+
+def compare_integration(ids: list[str], sizes: list[int], repeats: int, min_time: float) -> None:
+    """Steps/s of each id with the default integration and with ``earlier_integration(id)`` (the end-of-substep
+    actuator hold and the earlier substep counts): both envs built first, then timed in interleaved rounds."""
+    from sixdof.envs.registration import earlier_integration
+
+    print(f"# env steps/s, default integration vs the earlier one (interleaved, median of {repeats} rounds); "
+          f"{os.cpu_count()} CPUs, jax {jax.__version__} on {jax.default_backend()}, "
+          f"x64={cast(Any, jax.config).jax_enable_x64}")
+    rows = []
+    for env_id in ids:
+        old = earlier_integration(env_id)
+        new_sub = cast(Any, gym.make(env_id).unwrapped).task.default_params().substeps
+        cols = [("single (numpy)", lambda kw: (single_stepper(env_id, "numpy", **kw), None)),
+                ("single (JAX)", lambda kw: (single_stepper(env_id, "jax", **kw), None))]
+        cols += [(f"make_vec N={n}", partial(lambda n, kw: vector_stepper(env_id, n, **kw), n)) for n in sizes]
+        row_new, row_old, row_ratio = [env_id, f"stages, {new_sub}"], ["", f"end, {old['substeps']}"], ["", "ratio"]
+        for _, make in cols:
+            runs = {"new": make({}), "old": make(old)}
+            rates: dict[str, list[float]] = {"new": [], "old": []}
+            for _ in range(repeats):
+                for k in ("new", "old"):
+                    rates[k].append(median_rate(runs[k][0], 1, min_time))
+            for r in runs.values():
+                if r[1] is not None:
+                    r[1].close()
+            med = {k: float(np.median(v)) for k, v in rates.items()}
+            row_new.append(fmt_rate(med["new"]))
+            row_old.append(fmt_rate(med["old"]))
+            row_ratio.append(f"{med['new'] / med['old']:.2f}x")
+        rows += [row_new, row_old, row_ratio]
+        print(f"  done {env_id}", flush=True)
+    print_table(["env id", "sampling, substeps"] + [c[0] for c in cols], rows)
 
 
 def graph_rows(env_id: str, sizes: list[int]) -> list[list[str]]:
@@ -324,6 +370,8 @@ def main(argv=None) -> None:
     ap.add_argument("--graph-only", action="store_true", help="print only the graph-size table (no timing)")
     ap.add_argument("--compile", action="store_true", help="also print every id's compile time, cold and warm cache")
     ap.add_argument("--compile-only", action="store_true", help="print only the compile-time table (no step rates)")
+    ap.add_argument("--integration", action="store_true",
+                    help="compare each id's default integration with earlier_integration(id) (steps/s, interleaved)")
     ap.add_argument("--cpu-devices", type=int, default=1,
                     help="CPU devices JAX exposes (sixdof.envs.sharding.use_cpu_devices): with 2 the vector envs "
                          "split their batch over both cores; the crazyflow comparison then adds a sharded column")
@@ -345,6 +393,9 @@ def main(argv=None) -> None:
         return
     if args.compile_only:
         print_compile_table(args.ids.split(","))
+        return
+    if args.integration:
+        compare_integration(args.ids.split(","), sizes, repeats=3 if args.quick else 5, min_time=min_time)
         return
     print(f"# env steps/s (median of {repeats}); {platform.machine()}, {os.cpu_count()} CPUs, "
           f"jax {jax.__version__} on {jax.default_backend()} ({len(jax.local_devices())} device(s); vector envs "

@@ -42,6 +42,8 @@ __all__ = [
     "mass_matrices",
     "mass_matrix",
     "coriolis_from_mass",
+    "coriolis_times",
+    "matvec",
     "restoring_forces",
     "current_in_body",
     "marine_derivative",
@@ -136,6 +138,32 @@ def coriolis_from_mass(M: Array, nu: Array) -> Array:
     return xp.concatenate([top, bottom], axis=0)
 
 
+def coriolis_times(M: Array, nu: Array) -> Array:
+    """C(nu) nu of :func:`coriolis_from_mass` without forming C: with [a; b] = sym(M) nu (Fossen Theorem 3.2),
+    ``C(nu) nu = [nu_2 x a; nu_1 x a + nu_2 x b]`` [N, N m]."""
+    xp = namespace(M, nu)
+    ab = _matvec6(xp, 0.5 * (M + M.T), nu)
+    a, b = ab[:3], ab[3:]
+    v, w = nu[:3], nu[3:]
+    return xp.concatenate([cross(w, a), cross(v, a) + cross(w, b)])
+
+
+def matvec(M: Array, v: Array) -> Array:
+    """M v for a small matrix: a BLAS matvec on numpy (the pinned rounding), a sum of columns on JAX, so that
+    under vmap it is elementwise over the batch instead of a batched dot of tiny matrices."""
+    xp = namespace(M, v)
+    return M @ v if xp is np else _matvec6(xp, M, v)
+
+
+def _matvec6(xp: Any, M: Array, v: Array) -> Array:
+    """M v for a small M, written as a sum of columns (elementwise under vmap)."""
+    n = M.shape[1]
+    out = M[:, 0] * v[0]
+    for j in range(1, n):
+        out = out + M[:, j] * v[j]
+    return out
+
+
 def restoring_forces(q: Array, W: Array, B: Array, r_g: Array, r_b: Array) -> Array:
     """g(eta) for weight W [N] at r_g and buoyancy B [N] at r_b (body, m); Fossen eq. 4.6 in quaternion form.
 
@@ -157,9 +185,9 @@ def current_in_body(q: Array, omega: Array, v_c_n: Array, a_c_n: Array) -> tuple
     Returns ``(nu_c, nu_c_dot)`` (6-vectors, angular parts zero; irrotational current).
     """
     xp = namespace(q, omega, v_c_n, a_c_n)
-    R = quat_to_rotmat(q)
-    v_c_b = R.T @ v_c_n
-    v_c_b_dot = R.T @ a_c_n - cross(omega, v_c_b)
+    R_T = quat_to_rotmat(q).T
+    v_c_b = matvec(R_T, v_c_n)
+    v_c_b_dot = matvec(R_T, a_c_n) - cross(omega, v_c_b)
     z = xp.zeros(3, dtype=v_c_b.dtype)
     return xp.concatenate([v_c_b, z]), xp.concatenate([v_c_b_dot, z])
 
@@ -184,11 +212,16 @@ def marine_derivative(
     q = x[3:7]
     nu = x[7:13]
     nu_r = nu - nu_c
-    C_RB = coriolis_from_mass(M_RB, nu)
-    C_A = coriolis_from_mass(M_A, nu_r)
-    rhs = tau - C_RB @ nu - C_A @ nu_r - damping - g_eta + M_A @ nu_c_dot
-    nu_dot = M_inv @ rhs
-    p_dot = quat_to_rotmat(q) @ nu[:3]
+    if xp is np:  # BLAS matvecs: the rounding the trajectories in tests/data were pinned with
+        C_RB = coriolis_from_mass(M_RB, nu)
+        C_A = coriolis_from_mass(M_A, nu_r)
+        rhs = tau - C_RB @ nu - C_A @ nu_r - damping - g_eta + M_A @ nu_c_dot
+        nu_dot = M_inv @ rhs
+    else:  # written out: under vmap every term is elementwise over the batch (no batched 6x6 matrices)
+        rhs = (tau - coriolis_times(M_RB, nu) - coriolis_times(M_A, nu_r) - damping - g_eta
+               + _matvec6(xp, M_A, nu_c_dot))
+        nu_dot = _matvec6(xp, M_inv, rhs)
+    p_dot = matvec(quat_to_rotmat(q), nu[:3])
     q_dot = quat_derivative(q, nu[3:])
     return xp.concatenate([p_dot, q_dot, nu_dot])
 

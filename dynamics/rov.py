@@ -408,15 +408,15 @@ def _derivative_consts(x: Array, tau: Array, c: ROVConstants, v_c: Array, a_c: A
     v_cb_dot = rot_t(a_c) - _cross(nu2, v_cb)
     nu_r1 = nu1 - v_cb
     nu_r = xp.concatenate([nu_r1, nu2])
-    ab = c.M_RB @ nu
+    ab = marine.matvec(c.M_RB, nu)
     c_rb = xp.concatenate([_cross(nu2, ab[0:3]), _cross(nu1, ab[0:3]) + _cross(nu2, ab[3:6])])
-    ab = c.M_A @ nu_r
+    ab = marine.matvec(c.M_A, nu_r)
     c_a = xp.concatenate([_cross(nu2, ab[0:3]), _cross(nu_r1, ab[0:3]) + _cross(nu2, ab[3:6])])
     damping = (c.d_lin + c.d_quad * xp.abs(nu_r)) * nu_r
     down = rot_t(xp.asarray([0.0, 0.0, 1.0], dtype=x.dtype))
     g_eta = -xp.concatenate([(c.W - c.B) * down, _cross(c.r_g, c.W * down) - _cross(c.r_b, c.B * down)])
-    cur = c.M_A[:, 0:3] @ v_cb_dot  # M_A nu_c_dot (angular part of nu_c is zero)
-    nu_dot = c.M_inv @ (tau - c_rb - c_a - damping - g_eta + cur)
+    cur = marine.matvec(c.M_A[:, 0:3], v_cb_dot)  # M_A nu_c_dot (angular part of nu_c is zero)
+    nu_dot = marine.matvec(c.M_inv, tau - c_rb - c_a - damping - g_eta + cur)
     q_dot = 0.5 * xp.concatenate([-(e @ nu2)[None], w * nu2 + _cross(e, nu2)])
     return xp.concatenate([rot(nu1), q_dot, nu_dot])
 

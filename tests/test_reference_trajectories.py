@@ -7,7 +7,7 @@ seed + episode number) and records the privileged state ``info["state"]``, the o
 every 5th step is stored. The test replays the same rollouts and requires agreement to 1e-9 (relative to
 the signal's scale). The envs have since changed their default integration scheme (actuator output at the
 RK4 stage times, fewer substeps); the replay selects 90fd971's scheme through the env options
-(``SCHEME_OF_90FD971``), so every other part of the envs is still pinned.
+(``sixdof.envs.registration.earlier_integration``), so every other part of the envs is still pinned.
 
 Bit-level agreement holds only for the same numerical libraries: the rollouts cast actions and observations
 to float32, so a one-ulp difference of a numpy/JAX release (seen: numpy 2.4.6 against the release the file
@@ -46,22 +46,17 @@ CASES = [  # (env id, backend, seed)
 ]
 
 
-# 90fd971's integration scheme, now an env option: the actuator's end-of-substep output held over each substep,
-# and that version's substep counts (the defaults since feed the lag's output to the RK4 stages at their times
-# with fewer substeps; tests/test_step_convergence.py measures both schemes)
-SCHEME_OF_90FD971 = {"Quad": dict(actuator_sampling="end", substeps=2),
-                     "AUV": dict(actuator_sampling="end", substeps=5),
-                     "ROV": dict(actuator_sampling="end", substeps=5)}
-
-
 def rollout(env_id: str, backend: str, seed: int, steps: int = STEPS) -> dict[str, np.ndarray]:
     import gymnasium as gym
 
     import sixdof  # noqa: F401
     from sixdof.baselines import make_pid
 
-    scheme = next(v for k, v in SCHEME_OF_90FD971.items() if env_id.startswith(k))
-    env = gym.make(env_id, backend=backend, disable_env_checker=True, **scheme)
+    from sixdof.envs.registration import earlier_integration
+
+    # 90fd971's integration (the actuator's end-of-substep output held over each substep, its substep counts),
+    # now an env option; the defaults since feed the lags' outputs to the RK4 stages at their times
+    env = gym.make(env_id, backend=backend, disable_env_checker=True, **earlier_integration(env_id))
     agent = make_pid(env)
     rng = np.random.default_rng(seed)
     episode = 0
