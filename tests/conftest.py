@@ -43,3 +43,27 @@ def data_dir() -> Path:
     if not DATA_DIR.is_dir():
         pytest.skip(f"measured data not found at {DATA_DIR}")
     return DATA_DIR
+
+
+# The slowest tests (30-130 s each on the 2-core machine, measured with --durations) run first, so that with
+# ``-n 2 --dist worksteal`` the idle worker ends the run by taking short tests, not by waiting on a long one.
+_SLOW_FIRST = (
+    "test_ppo_jax.py::test_learns_to_hover_from_scratch",
+    "test_sweep.py::test_two_trial_sweep_on_local_ray",
+    "test_marine_independent_plant.py",
+    "test_ppo_jax_success.py",
+    "test_train_eval.py",
+    "test_identify_real.py",
+    "test_sharding.py",
+    "test_shell_speed.py",
+    "test_ppo_jax.py",
+    "test_sb3_recipe.py",
+    "test_benchmark_table.py",
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    def rank(item: pytest.Item) -> int:
+        return next((i for i, s in enumerate(_SLOW_FIRST) if s in item.nodeid), len(_SLOW_FIRST))
+
+    items.sort(key=rank)  # stable: the order within each group is kept
