@@ -37,14 +37,8 @@ import numpy as np
 
 from sixdof.dynamics import auv as av
 from sixdof.dynamics import marine
-from sixdof.dynamics.actuators import (
-    ActuatorParams,
-    ActuatorState,
-    actuator_init,
-    actuator_stage_outputs,
-    check_actuator_sampling,
-    stage_mean,
-)
+from sixdof.dynamics.actuators import ActuatorParams, ActuatorState, actuator_init
+from sixdof.dynamics.actuators import actuator_stage_outputs, check_actuator_sampling, stage_mean
 from sixdof.dynamics.backend import namespace, stack
 from sixdof.dynamics.disturbances.current import (
     CURRENT_NOISE_SIZE,

@@ -13,14 +13,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from sixdof.dynamics import quadcopter as qd
-from sixdof.dynamics.actuators import (
-    ActuatorParams,
-    ActuatorState,
-    actuator_init,
-    actuator_stage_outputs,
-    check_actuator_sampling,
-    stage_mean,
-)
+from sixdof.dynamics.actuators import ActuatorParams, ActuatorState, actuator_init
+from sixdof.dynamics.actuators import actuator_stage_outputs, check_actuator_sampling, stage_mean
 from sixdof.dynamics.backend import Array, namespace, stack
 from sixdof.dynamics.battery import BatteryParams, battery_step, crazyflie_battery, iris_battery
 from sixdof.dynamics.disturbances.wind import (
