@@ -712,10 +712,13 @@ def auv_step(
     finite_guard: bool = False,
     u_mid: Array | None = None,
     u_end: Array | None = None,
+    current_linear: bool = False,
 ) -> Array:
     """Advance the 13-state by dt [s] with RK4 (``substeps`` equal steps), controls and current held constant,
     or with controls that vary over the step: ``u_mid`` / ``u_end`` (3,) are the controls at t + dt/2 and t + dt
     (``u`` at t; one substep), e.g. the fin and propeller lags' exact outputs at the RK4 stage times.
+    ``current_linear=True``: the current is ``v_c_n + a_c_n s`` at time s into the step (v_c_n its value at the
+    start), evaluated at every RK4 stage time, instead of held.
 
     Effects of ``params.effects`` act as in :func:`auv_derivative`. The constants (:func:`auv_constants`, or
     ``consts``) are computed once and reused in every stage and substep; under JAX the substeps and stages are
@@ -736,6 +739,7 @@ def auv_step(
     h = dt / substeps
 
     def sub(j: Any, y: Array) -> Array:
-        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, args, xp, finite_guard, varying))
+        a, cur = marine.linear_current(args, 2, a_c_n, j, h, current_linear)
+        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, a, xp, finite_guard, varying, cur))
 
     return sub(0, x) if substeps == 1 else marine.fori(int(substeps), sub, x, xp)

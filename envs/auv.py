@@ -13,14 +13,16 @@ Neither Fossen nor Prestero (2001) gives a fin slew rate; the 20 deg/s default :
 assumption (a full 40 deg reversal then takes >= 2 s, the order of the 1 s lag). The propeller has no rate
 limit by default (``propeller_rate_limit``).
 
-Choice of the control period (documented defaults ``dt = 0.1 s``, ``substeps = 2``):
+Choice of the control period (documented defaults ``dt = 0.1 s``, ``substeps = 1``):
 
-* RK4 substep h = dt / substeps = 0.05 s: the fastest modes at cruise (roll 6.4 1/s, fin-damped yaw/sway and
-  heave/pitch <= 13 1/s, see :mod:`sixdof.dynamics.auv`) give |lambda| h <= 0.65, inside RK4's stability limit
-  (2.78). The actuator lags are solved exactly and feed every RK4 stage at its own time
-  (``actuator_sampling="stages"``); the env step's error is then 0.07 x the noise of one gyro sample at 2
-  substeps (0.21 x at 1; tests/test_step_convergence.py). Holding the end-of-substep output over the
-  substep (``actuator_sampling="end"``, the scheme before) is first order: 1.9 x that noise at 5 substeps.
+* One RK4 step h = dt = 0.1 s: the fastest modes at cruise (roll 6.4 1/s, fin-damped yaw/sway and heave/pitch
+  <= 13 1/s, see :mod:`sixdof.dynamics.auv`) give |lambda| h <= 1.3, inside RK4's stability limit (2.78). The
+  actuator lags are solved exactly and their outputs, and the current (linear in time over the step), feed every
+  RK4 stage at its own time (``actuator_sampling="stages"``): the env step is 4th order, its error 0.11 x the
+  noise of one gyro sample at 1 substep and 0.006 x at 2 (tests/test_step_convergence.py; the physics step
+  alone, a harder manoeuvre with held controls, 0.43 x at 1). Holding the end-of-substep output and the midpoint
+  current over the substep (``actuator_sampling="end"``, the scheme before) is first order: 1.9 x that noise at
+  5 substeps.
 * The fins and the propeller respond with tau = 1 s, so 10 Hz gives 10 commands per actuator time constant;
   faster commands would be filtered away by the actuators. The loops an agent closes are slow: Fossen's REMUS
   pitch autopilot is designed for w = 0.8 rad/s and the heading loop for 0.1 rad/s (MSS ``SIMremus100.m``,
@@ -198,7 +200,7 @@ class AUVTaskParams:
     smoothness_penalty: float = 0.05  # x |a - a_prev|^2 / (4 n_a)
     energy_penalty: float = 0.05  # x P / P_max
     dt: float = static_field(0.1)  # s, control period
-    substeps: int = static_field(2)  # RK4 substeps per control period
+    substeps: int = static_field(1)  # RK4 substeps per control period
     actuator_sampling: str = static_field("stages")  # lag outputs at the RK4 stage times ("end": held)
     mode: str = static_field("depth")
     actuators: tuple = static_field(("stern",))  # controlled channels, a subset of ACTUATORS in that order
@@ -316,7 +318,7 @@ class AUVTask:
     info_keys = INFO_KEYS
 
     def __init__(self, mode: str = "depth", actuators: tuple[str, ...] | None = None, dt: float = 0.1,
-                 substeps: int = 2, sensor_noise: bool = True, sensor_timing: bool = True, actuator_lag: bool = True,
+                 substeps: int = 1, sensor_noise: bool = True, sensor_timing: bool = True, actuator_lag: bool = True,
                  current: bool = True, current_speed: float = 0.5, current_speed_min: float = 0.0,
                  current_speed_std: float = 0.05, current_direction_std: float = 0.2, current_tau: float = 60.0,
                  fin_tau: float = FIN_TAU, fin_rate_limit: float = FIN_RATE_LIMIT, propeller_tau: float = PROPELLER_TAU,
@@ -574,14 +576,19 @@ class AUVTask:
         v_now = with_current_offset(v_c1, veh)  # the total current at the end of the step (truth, info)
         consts = s.consts  # M, M^-1, hull coefficients of the episode (computed at reset, effects applied)
 
+        stages = params.actuator_sampling == "stages"
+
         def substep(j, carry):
             x, act, energy = carry
             # fin and propeller lag outputs at the RK4 stage times (exact), or the end value held
             act, u_act, u_mid, u_end = actuator_stage_outputs(act, cmd, params.actuator, h, params.actuator_sampling)
             v_c = v_c0 + a_c * ((j + 0.5) * h)  # current at the substep midpoint (the model adds current_ned)
             u_r = x[7] - quat_to_rotmat(x[3:7])[:, 0] @ with_current_offset(v_c, veh)  # surge through the water
-            x = av.auv_step(x, u_act, veh, h, v_c, a_c, consts=consts, check=False, finite_guard=True, u_mid=u_mid,
-                            u_end=u_end)
+            if stages:  # the current at the RK4 stage times too (linear in time over the step)
+                x = av.auv_step(x, u_act, veh, h, v_c0 + a_c * (j * h), a_c, consts=consts, check=False,
+                                finite_guard=True, u_mid=u_mid, u_end=u_end, current_linear=True)
+            else:  # the scheme before: the midpoint current held over the substep
+                x = av.auv_step(x, u_act, veh, h, v_c, a_c, consts=consts, check=False, finite_guard=True)
             p_shaft = stage_mean(lambda ut: self._shaft_power(ut[2], u_r, veh), u_act, u_mid, u_end)
             return x, act, energy + p_shaft * h
 
@@ -770,11 +777,12 @@ _END = """
 _ARGS = """
     Arguments (``gymnasium.make(id, **kwargs)`` or ``make_vec``):
         actuators: the commanded channels (default {acts}).
-        dt (0.1 s) and substeps (2): control period and RK4 substeps. h = 0.05 s keeps |lambda| h <= 0.65 for
-            the fastest (13 1/s) modes; 10 Hz gives 10 commands per actuator time constant (1 s) and is > 70x
+        dt (0.1 s) and substeps (1): control period and RK4 substeps. h = 0.1 s keeps |lambda| h <= 1.3 for
+            the fastest (13 1/s) modes (RK4's limit: 2.78); 10 Hz gives 10 commands per actuator time constant (1 s) and is > 70x
             the 0.8 rad/s pitch loop of Fossen's REMUS autopilot (see :mod:`sixdof.envs.auv`).
-            actuator_sampling ("stages": the lags' exact outputs at the RK4 stage times; "end": the
-            end-of-substep output held, 1st order; with substeps=5 the trajectories before the stage sampling).
+            actuator_sampling ("stages": the lags' exact outputs and the current at the RK4 stage times; "end":
+            the end-of-substep output and the midpoint current held, 1st order; with substeps=5 the trajectories
+            before the stage sampling).
         sensor_noise (True): sensor noise, biases, drifts; sensor_timing (True): sensor rates, latency, dropout
             (False: a fresh sample every step); with both False the observation is computed exactly from the
             true state. sensor_noise_scale (1): multiplies every sensor noise level; sensor_latency_steps (0):
@@ -849,7 +857,7 @@ class AUVDepthEnv(SixDofEnv):
 """ + _END.format(success="", steps=600, secs=60) + _ARGS.format(acts='("stern",)') + """
     Version History:
         v0: initial release (sixdof 0.1.0); 600 steps (60 s) per episode. Before the release: the actuator
-            lags feed the RK4 stages at their times and substeps 5 -> 2 (``actuator_sampling="end",
+            lags and the current feed the RK4 stages at their times and substeps 5 -> 1 (``actuator_sampling="end",
             substeps=5`` gives the earlier trajectories).
     """
     __init__ = _make("depth")[0]
@@ -883,7 +891,7 @@ class AUVHeadingEnv(SixDofEnv):
 """ + _END.format(success="", steps=600, secs=60) + _ARGS.format(acts='("rudder",)') + """
     Version History:
         v0: initial release (sixdof 0.1.0); 600 steps (60 s) per episode. Before the release: the actuator
-            lags feed the RK4 stages at their times and substeps 5 -> 2 (``actuator_sampling="end",
+            lags and the current feed the RK4 stages at their times and substeps 5 -> 1 (``actuator_sampling="end",
             substeps=5`` gives the earlier trajectories).
     """
     __init__ = _make("heading")[0]
@@ -919,7 +927,7 @@ class AUVWaypointEnv(SixDofEnv):
         + _ARGS.format(acts='("rudder", "stern", "propeller")') + """
     Version History:
         v0: initial release (sixdof 0.1.0); 1500 steps (150 s) per episode. Before the release: the actuator
-            lags feed the RK4 stages at their times and substeps 5 -> 2 (``actuator_sampling="end",
+            lags and the current feed the RK4 stages at their times and substeps 5 -> 1 (``actuator_sampling="end",
             substeps=5`` gives the earlier trajectories).
     """
     __init__ = _make("waypoint")[0]
