@@ -12,12 +12,12 @@ Choice of the control period (documented defaults ``dt = 0.1 s``, ``substeps = 3
   full actuation, lambda = 29 1/s (see :mod:`sixdof.dynamics.rov`), so lambda h = 0.97, inside RK4's stability
   limit 2.785.
 * The thrusters respond in ~0.1 s (time constant ``thruster_tau``, below); the thruster lag is solved exactly
-  and its output, and the current (linear in time over the step), feed every RK4 stage at its own time
-  (``actuator_sampling="stages"``), so the thrust varies continuously inside a control period. The env step's
-  error is then 0.10 x the noise of one gyro sample at 3 substeps (0.32 x at 2; tests/test_step_convergence.py;
-  the physics step alone, with held thrusts, 0.37 x at 3 and 2.3 x at 2, which sets 3); holding the
-  end-of-substep thrust and the midpoint current over the substep (``actuator_sampling="end"``, the scheme
-  before) is first order: 147 x that noise at 5 substeps.
+  and its output feeds every RK4 stage at its own time (``actuator_sampling="stages"``), so the thrust varies
+  continuously inside a control period; the current is held at each substep's midpoint. The env step's error
+  is then 0.10 x the noise of one gyro sample at 3 substeps (order 2.3; tests/test_step_convergence.py; the
+  physics step alone, with held thrusts, 0.37 x at 3 and 2.3 x at 2, which sets 3); holding the end-of-substep
+  thrust over the substep (``actuator_sampling="end"``, the scheme before) is first order: 147 x that noise at
+  5 substeps.
 * The modes that need feedback are slow: the roll/pitch restoring oscillations are 1.7 / 1.9 rad/s, the
   position/heading loops of a station keeper have bandwidths below ~1 rad/s, and the position fix arrives at
   1 Hz. A 10 Hz control rate is >30x the fastest of these and equals the thruster time constant (commands
@@ -449,17 +449,15 @@ class ROVTask:
         cur, v_c0, v_c1, a_c = episode_current_step(s.current, s.current_mean, params, n_cur)
         consts = s.consts  # M, M^-1, B_T, ... of the episode (computed at reset, effects applied)
 
-        stages = params.actuator_sampling == "stages"
-
         def substep(j, carry):
             x, thr, power = carry
             # thruster lag outputs at the RK4 stage times (exact), or the end value held over the substep
             thr, f, f_mid, f_end = actuator_stage_outputs(thr, f_cmd, params.thruster, h, params.actuator_sampling)
-            if stages:  # the current at the RK4 stage times too (linear in time over the step)
-                x = rv.rov_step(x, f, veh, h, v_c0 + a_c * (j * h), a_c, consts=consts, check=False, u_mid=f_mid,
-                                u_end=f_end, current_linear=True)
-            else:  # the scheme before: the midpoint current (the model adds current_ned) held over the substep
-                x = rv.rov_step(x, f, veh, h, v_c0 + a_c * ((j + 0.5) * h), a_c, consts=consts, check=False)
+            # the current at the substep midpoint (the model adds current_ned), held over the substep: feeding it
+            # at the stage times (rov_step's current_linear) changed the error at 3 substeps by 1 % (0.096 ->
+            # 0.097 x a gyro sample's noise; the C^1 |nu_r| nu_r damping dominates) and cost ~20 % at N = 4096
+            v_c = v_c0 + a_c * ((j + 0.5) * h)
+            x = rv.rov_step(x, f, veh, h, v_c, a_c, consts=consts, check=False, u_mid=f_mid, u_end=f_end)
             return x, thr, power + stage_mean(lambda ft: self._power(ft, params), f, f_mid, f_end) / n_sub
 
         x, thr, power = marine.fori(n_sub, substep, (s.x, s.thruster, xp.zeros((), dtype=s.x.dtype)), xp)

@@ -22,8 +22,9 @@ Env step (``task.step``): the envs solve the actuator lag (motors, fins, thruste
 output at the RK4 stage times (t, t + h/2, t + h) to the stages (``actuator_sampling="stages"``, the default).
 Measured on the tasks themselves (sensor noise off, the same disturbance samples for every substep count)
 against a 32x reference and printed with the same bounds: (c) the env default's error is below the bound and
-the step converges at order >= 3 (4 for the quad and the AUV, whose current also enters the stages at their
-times; about 3 for the ROV, whose |nu_r| nu_r damping is only C^1, see (a)); (d) the scheme before, the end-of-substep output held over the substep
+the step converges at order >= 3.5 for the quad and the AUV (4; the AUV's current also enters the stages at
+their times) and >= 1.8 for the ROV (whose current is held at the substep midpoint: its error at the default
+is dominated by the C^1 |nu_r| nu_r damping, see (a)); (d) the scheme before, the end-of-substep output held over the substep
 (``actuator_sampling="end"``), is first order, and its error at the default substeps is larger.
 
 Run with ``-s`` to see the tables.
@@ -418,7 +419,7 @@ def test_env_step_converges(name):
           f"End-of-substep hold: {held_ratio:.2e} x ({held_g}), order {held_order:.2f}")
     assert all(b < a for a, b in zip([rms_err[n] for n in ns], [rms_err[n] for n in ns][1:]))
     assert ratio < 1.0, (ratio, g)
-    assert order >= 3.0, order
+    assert order >= (1.8 if name == "rov" else 3.5), order
     assert 0.5 <= held_order <= 1.5, held_order
     assert rms_err[S] < held_rms[S], (rms_err[S], held_rms[S])
 
