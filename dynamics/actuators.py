@@ -218,10 +218,18 @@ def actuator_step(state: ActuatorState, command: Array, params: ActuatorParams, 
     Returns ``(new_state, output)`` where ``output = gain * y(t + dt)`` ``(n,)`` is the effective actuator
     output at the end of the step (see the module docstring for the order of operations).
     """
+    _check_dt(dt)
+    xp, u, new_buf = _lag_input(state, command, params, dt)
+    y = _rate_limited_lag(xp, state.output, u, params.tau, params.rate_limit, dt, params.lag)
+    return ActuatorState(output=y, buffer=new_buf), params.gain * y
+
+
+def _lag_input(state: ActuatorState, command: Array, params: ActuatorParams, dt: Any) -> tuple[Any, Array, Array]:
+    """(namespace, the lag's input u held over the step, the new delay buffer): the command after the delay,
+    the dead zone and the saturation."""
     n = params.n_channels
     k = params.delay_steps
     command = check_array("command", command, (n,))
-    _check_dt(dt)
     xp = namespace(state, command, params, dt)
     buf = state.buffer
     if tuple(buf.shape) != (k, n):
@@ -234,9 +242,7 @@ def actuator_step(state: ActuatorState, command: Array, params: ActuatorParams, 
         new_buf = buf
     d = params.dead_zone
     u = u - xp.clip(u, -d, d)  # shifted dead zone: continuous, zero inside |u| <= d
-    u = xp.clip(u, params.u_min, params.u_max)
-    y = _rate_limited_lag(xp, state.output, u, params.tau, params.rate_limit, dt, params.lag)
-    return ActuatorState(output=y, buffer=new_buf), params.gain * y
+    return xp, xp.clip(u, params.u_min, params.u_max), new_buf
 
 
 def check_actuator_sampling(sampling: Any) -> None:
@@ -256,13 +262,19 @@ def actuator_stage_outputs(state: ActuatorState, command: Array, params: Actuato
     the state's output, except for a static actuator (``lag=False``) without a rate limit, which jumps to its
     input at once."""
     check_actuator_sampling(sampling)
-    new_state, y_end = actuator_step(state, command, params, dt)
     if sampling == "end":
+        new_state, y_end = actuator_step(state, command, params, dt)
         return new_state, y_end, None, None
-    _, y_mid = actuator_step(state, command, params, 0.5 * dt)
+    _check_dt(dt)
+    xp, u, new_buf = _lag_input(state, command, params, dt)  # one input, the lag solved at dt/2 and dt
+
+    def lag(t: Any) -> Array:
+        return _rate_limited_lag(xp, state.output, u, params.tau, params.rate_limit, t, params.lag)
+
+    y = lag(dt)
+    new_state, y_mid, y_end = ActuatorState(output=y, buffer=new_buf), params.gain * lag(0.5 * dt), params.gain * y
     y_0 = params.gain * state.output
     if not params.lag:  # a pure rate limiter follows its input at once (y(0+) = y_end) when it has no limit
-        xp = namespace(state, command, params)
         y_0 = xp.where(xp.isfinite(params.rate_limit), y_0, y_end)
     return new_state, y_0, y_mid, y_end
 

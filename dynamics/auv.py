@@ -735,11 +735,19 @@ def auv_step(
     varying = marine.stage_controls(u_mid, u_end, u, substeps, CONTROL_SIZE, check)
     xp = namespace(x, u, params, v_c_n, a_c_n)
     c = auv_constants(params, xp) if consts is None else consts
-    args = (u, params, with_current_offset(v_c_n, params), a_c_n, c)
+    v_c = with_current_offset(v_c_n, params)
+    u_mid, u_end = (u, u) if varying is None else varying
     h = dt / substeps
 
     def sub(j: Any, y: Array) -> Array:
-        a, cur = marine.linear_current(args, 2, a_c_n, j, h, current_linear)
-        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, a, xp, finite_guard, varying, cur))
+        args = (u, params, v_c, a_c_n, c)
+        mid = end = None
+        if current_linear:  # the current at the substep's start and its stage times
+            v0 = v_c + a_c_n * (j * h)
+            args = (u, params, v0, a_c_n, c)
+            mid, end = (u_mid, params, v0 + a_c_n * (0.5 * h), a_c_n, c), (u_end, params, v0 + a_c_n * h, a_c_n, c)
+        elif varying is not None:
+            mid, end = (u_mid, params, v_c, a_c_n, c), (u_end, params, v_c, a_c_n, c)
+        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, args, xp, finite_guard, mid, end))
 
     return sub(0, x) if substeps == 1 else marine.fori(int(substeps), sub, x, xp)

@@ -49,7 +49,6 @@ __all__ = [
     "marine_derivative",
     "normalize_state",
     "stage_controls",
-    "linear_current",
     "kinetic_energy",
     "make_state",
     "fori",
@@ -243,18 +242,6 @@ def stage_controls(u_mid: Array | None, u_end: Array | None, u: Array, substeps:
     return u_mid, u_end
 
 
-def linear_current(args: tuple, index: int, a_c_n: Array, j: Any, h: Any,
-                   linear: bool) -> tuple[tuple, tuple[Array, Array] | None]:
-    """``(args, current_mid_end)`` for substep ``j`` of length h [s]: with ``linear`` the current
-    ``args[index]`` [m/s, NED] advances by ``a_c_n`` [m/s^2] in time (its value at the substep start replaces
-    it, and its values at + h/2 and + h are returned for :func:`rk4`); otherwise both unchanged (held)."""
-    if not linear:
-        return args, None
-    v0 = args[index] + a_c_n * (j * h)
-    out = args[:index] + (v0,) + args[index + 1:]
-    return out, (v0 + a_c_n * (0.5 * h), v0 + a_c_n * h)
-
-
 def normalize_state(x: Array) -> Array:
     """Renormalise the quaternion of a 13-state (applied after each integration step)."""
     xp = namespace(x)
@@ -298,32 +285,27 @@ _RK4_B = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)  # and weights
 
 
 def rk4(f: Any, x: Array, h: Any, args: tuple, xp: Any, finite_guard: bool = False,
-        inputs_mid_end: tuple[Array, Array] | None = None, current_mid_end: tuple[Array, Array] | None = None,
-        current_index: int = 2) -> Array:
+        args_mid: tuple | None = None, args_end: tuple | None = None) -> Array:
     """One classical RK4 step ``x + h sum_i b_i k_i`` of ``x_dot = f(x, *args)`` (args held), written as a
     loop over the four stages (:func:`fori`: JAX traces the derivative once instead of four times).
 
-    ``inputs_mid_end = (u_mid, u_end)``: the first argument varies over the step; ``args[0]`` is its value at
-    t, ``u_mid`` at t + h/2 (stages 2, 3) and ``u_end`` at t + h (stage 4) (4th order for a smooth input).
-    ``current_mid_end``: the same for ``args[current_index]`` (the current).
+    ``args_mid`` / ``args_end``: the arguments at t + h/2 (stages 2, 3) and t + h (stage 4) for inputs that vary
+    over the step, as in :func:`sixdof.dynamics.integrators.rk4_step` (4th order for a smooth input); under JAX
+    only the arguments that differ from ``args`` are selected per stage.
     ``finite_guard``: non-finite stage inputs and results are replaced by 1e3, so that a blown-up state never
     raises inside numpy (the caller detects divergence itself)."""
     c = xp.asarray(_RK4_C, dtype=x.dtype) if xp is not np else _RK4_C
     b = xp.asarray(_RK4_B, dtype=x.dtype) if xp is not np else _RK4_B
-
-    def at_stage(i: Any, start: Array, mid_end: tuple[Array, Array]) -> Array:
-        mid, end = mid_end
-        if xp is np:
-            return start if i == 0 else (end if i == 3 else mid)
-        return xp.where(i == 0, start, xp.where(i == 3, end, mid))
+    mid = args if args_mid is None else args_mid
+    end = args if args_end is None else args_end
 
     def stage_args(i: Any) -> tuple:
-        out = list(args)
-        if inputs_mid_end is not None:
-            out[0] = at_stage(i, args[0], inputs_mid_end)
-        if current_mid_end is not None:
-            out[current_index] = at_stage(i, args[current_index], current_mid_end)
-        return tuple(out)
+        if mid is args and end is args:
+            return args
+        if xp is np:
+            return args if i == 0 else (end if i == 3 else mid)
+        return tuple(a0 if (am is a0 and ae is a0) else xp.where(i == 0, a0, xp.where(i == 3, ae, am))
+                     for a0, am, ae in zip(args, mid, end))
 
     def stage(i, carry):
         k, acc = carry

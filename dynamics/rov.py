@@ -497,12 +497,10 @@ def rov_step(
     check: bool = True,
     u_mid: Array | None = None,
     u_end: Array | None = None,
-    current_linear: bool = False,
 ) -> Array:
     """Advance the 13-state by dt [s] with RK4 (``substeps`` equal steps), thrust u [N] and current held, or
     with thrusts that vary over the step: ``u_mid`` / ``u_end`` are the thrusts at t + dt/2 and t + dt (``u`` at
-    t; one substep), e.g. the thruster lags' exact outputs at the RK4 stage times. ``current_linear=True``: the
-    current is ``v_c_n + a_c_n s`` at time s into the step, evaluated at every RK4 stage time, instead of held.
+    t; one substep), e.g. the thruster lags' exact outputs at the RK4 stage times.
 
     Effects of ``params.effects`` act as in :func:`rov_derivative`. The constants (:func:`rov_constants`,
     or ``consts``) and the thrust wrench are computed once and reused in every stage and substep; under JAX
@@ -524,12 +522,12 @@ def rov_step(
 
     tau = wrench(u)  # zero-order hold over the step (or the wrench at t)
     args = (tau, c, with_current_offset(v_c_n, params), a_c_n)
-    tau_mid_end = None if varying is None else (wrench(varying[0]), wrench(varying[1]))
+    mid = end = None
+    if varying is not None:
+        mid, end = (wrench(varying[0]),) + args[1:], (wrench(varying[1]),) + args[1:]
     h = dt / substeps
 
     def sub(j: Any, y: Array) -> Array:
-        a, cur = marine.linear_current(args, 2, a_c_n, j, h, current_linear)
-        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, a, xp, inputs_mid_end=tau_mid_end,
-                                                 current_mid_end=cur))
+        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, args, xp, args_mid=mid, args_end=end))
 
     return sub(0, x) if substeps == 1 else marine.fori(int(substeps), sub, x, xp)

@@ -584,11 +584,10 @@ class AUVTask:
             act, u_act, u_mid, u_end = actuator_stage_outputs(act, cmd, params.actuator, h, params.actuator_sampling)
             v_c = v_c0 + a_c * ((j + 0.5) * h)  # current at the substep midpoint (the model adds current_ned)
             u_r = x[7] - quat_to_rotmat(x[3:7])[:, 0] @ with_current_offset(v_c, veh)  # surge through the water
-            if stages:  # the current at the RK4 stage times too (linear in time over the step)
-                x = av.auv_step(x, u_act, veh, h, v_c0 + a_c * (j * h), a_c, consts=consts, check=False,
-                                finite_guard=True, u_mid=u_mid, u_end=u_end, current_linear=True)
-            else:  # the scheme before: the midpoint current held over the substep
-                x = av.auv_step(x, u_act, veh, h, v_c, a_c, consts=consts, check=False, finite_guard=True)
+            # stages: the current from the substep's start, linear in time over it (at the RK4 stage times);
+            # the scheme before: the midpoint current held
+            x = av.auv_step(x, u_act, veh, h, v_c0 + a_c * (j * h) if stages else v_c, a_c, consts=consts,
+                            check=False, finite_guard=True, u_mid=u_mid, u_end=u_end, current_linear=stages)
             p_shaft = stage_mean(lambda ut: self._shaft_power(ut[2], u_r, veh), u_act, u_mid, u_end)
             return x, act, energy + p_shaft * h
 

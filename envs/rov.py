@@ -454,7 +454,7 @@ class ROVTask:
             # thruster lag outputs at the RK4 stage times (exact), or the end value held over the substep
             thr, f, f_mid, f_end = actuator_stage_outputs(thr, f_cmd, params.thruster, h, params.actuator_sampling)
             # the current at the substep midpoint (the model adds current_ned), held over the substep: feeding it
-            # at the stage times (rov_step's current_linear) changed the error at 3 substeps by 1 % (0.096 ->
+            # at the stage times (as the AUV does) changed the error at 3 substeps by 1 % (0.096 ->
             # 0.097 x a gyro sample's noise; the C^1 |nu_r| nu_r damping dominates) and cost ~20 % at N = 4096
             v_c = v_c0 + a_c * ((j + 0.5) * h)
             x = rv.rov_step(x, f, veh, h, v_c, a_c, consts=consts, check=False, u_mid=f_mid, u_end=f_end)
