@@ -134,7 +134,7 @@ def graph_rows(env_id: str, sizes: list[int]) -> list[list[str]]:
     """Rows of the ``--graph`` table for one id: its single env's jitted step, then the vector step at each N.
 
     Uses the shells' jitted step functions as the envs call them (``SixDofEnv._step_fn(key, flat, action)``,
-    ``SixDofVectorEnv._step_fn(keys, state, needs_reset, actions, params, limit)``), with the same argument types."""
+    ``SixDofVectorEnv._packed_step()(keys, packed_state, needs_reset, actions, packed_params, limit)``), with the same argument types."""
     import jax.numpy as jnp
 
     from sixdof.benchmarks.graph_size import graph_size
@@ -154,10 +154,9 @@ def graph_rows(env_id: str, sizes: list[int]) -> list[list[str]]:
     for n in sizes:
         venv: Any = gym.make_vec(env_id, num_envs=n).unwrapped
         venv.reset(seed=0)
-        c = venv.carry
         acts = jnp.asarray(np.zeros((n,) + venv.single_action_space.shape, np.float64))
-        rows.append(row(f"vec N={n}", graph_size(venv._step_fn, c.keys, c.state, c.needs_reset, acts, c.params,
-                                                          venv._limit_operand())))
+        rows.append(row(f"vec N={n}", graph_size(venv._packed_step(), venv._keys, venv._packed_state, venv._needs_reset,
+                                                 acts, venv._params_packed, venv._limit_operand())))
         venv.close()
     return rows
 

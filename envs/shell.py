@@ -42,6 +42,9 @@ from sixdof.dynamics.effects import get_path, set_path
 from sixdof.envs.sharding import batch_mesh, batch_sharding, resolve_shards, shard_batched
 
 if HAS_JAX:
+    from sixdof.envs.packing import TreePacker
+
+if HAS_JAX:
     import jax
     import jax.numpy as jnp
 
@@ -710,7 +713,12 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         self.observation_space: spaces.Box = _obs_space(task, self.num_envs)
         self._core = _Core(task, _validate_spec(self.params, randomize), divergence_reward)
         self._keys: Any = None
-        self._state: Any = None
+        self._packed_state: Any = None  # the batched ShellState packed per dtype (see envs/packing.py)
+        self._state_cache: Any = None  # its unpacked pytree, built on demand (``state`` / ``carry``)
+        self._state_packer: Any = None
+        self._params_packer: Any = None
+        self._params_packed: Any = None
+        self._packed_step_fn: Any = None
         self._needs_reset: Any = None
         self._renderer: Any = None
         self._truth_size = int(jax.eval_shape(
@@ -731,11 +739,63 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         if cached is None:
             # the jitted functions depend only on what the key holds (task config, randomisation, autoreset
             # mode, shards); shapes (num_envs) are handled by jit's own per-shape cache
-            cached = (jax.jit(vreset), jax.jit(self._device_step))
+            cached = (jax.jit(vreset), None)  # the step is jitted on packed arguments (``_packed_step``)
             if key is not None:
                 _JIT_CACHE[key] = cached
         self._reset_fn: Any = cached[0]
-        self._step_fn: Any = cached[1]
+        self._cache_key = key
+
+    # The carry between Python-level steps is packed: a jitted call pays ~3-4 us per array argument, and the
+    # shell state plus the parameters are ~200 leaves (0.7 ms a step, whatever N). The packed step unpacks
+    # them inside the jit (free slices) and packs the new state on the way out.
+    # At large N packing the state costs more than it saves: the pack is a copy of the whole batched state
+    # (341 values per QuadHover sub-env) every step, against a fixed ~0.5 ms of dispatch. Measured on the
+    # 2-core CPU (QuadHover, steps/s, packed / unpacked): N = 1 2.7k / 1.2k, N = 4096 430k / 560k.
+    PACK_STATE_MAX_ENVS = 512
+
+    @property
+    def _state(self) -> Any:
+        if self._state_cache is None and self._packed_state is not None:
+            self._state_cache = self._state_packer.unpack(self._packed_state)
+        return self._state_cache
+
+    @_state.setter
+    def _state(self, state: Any) -> None:
+        if state is None:
+            self._packed_state = self._state_cache = None
+            return
+        packer = TreePacker(state, batch_ndim=1, enabled=self.num_envs <= self.PACK_STATE_MAX_ENVS)
+        if packer != self._state_packer:
+            self._state_packer, self._packed_step_fn = packer, None
+        self._packed_state = packer.pack(state)
+        self._state_cache = state
+
+    def _set_params_dev(self, params: Any) -> None:
+        packer = TreePacker(params, batch_ndim=0)
+        if packer != self._params_packer:
+            self._params_packer, self._packed_step_fn = packer, None
+        self._params_dev = params
+        self._params_packed = packer.pack(params)
+
+    def _packed_step(self) -> Any:
+        """The jitted step on packed state and parameters (cached per task configuration and packing)."""
+        if self._packed_step_fn is not None:
+            return self._packed_step_fn
+        sp, pp = self._state_packer, self._params_packer
+        key = None if self._cache_key is None else self._cache_key + ("packed", sp, pp)
+        fn = _JIT_CACHE.get(key, (None, None))[1] if key is not None else None
+        if fn is None:
+            device_step = self._device_step
+
+            def packed_step(keys, state, needs_reset, actions, params, limit):
+                keys, st, needs_reset, out = device_step(keys, sp.unpack(state), needs_reset, actions, pp.unpack(params), limit)
+                return keys, sp.pack(st), needs_reset, out
+
+            fn = jax.jit(packed_step)
+            if key is not None:
+                _JIT_CACHE[key] = (None, fn)
+        self._packed_step_fn = fn
+        return fn
 
     def _packed_layout(self) -> list[tuple[str, int]]:
         layout = [("obs", self.task.obs_size), ("reward", 1), ("terminated", 1), ("truncated", 1), ("diverged", 1)]
@@ -829,6 +889,10 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             obs = jnp.where(done[:, None], st_out.obs, obs)
             next_needs = jnp.zeros_like(done)
         dtype = obs.dtype
+        space = self.single_observation_space  # the observations leave clipped to it (as float32 values)
+        low, high = np.asarray(space.low), np.asarray(space.high)
+        obs = jnp.clip(obs.astype(jnp.float32), low, high)
+        final_obs = None if final_obs is None else jnp.clip(final_obs.astype(jnp.float32), low, high)
         cols = {
             "obs": obs, "reward": reward[:, None], "terminated": terminated[:, None], "truncated": truncated[:, None],
             "diverged": diverged[:, None], "truth": truth, "final_obs": final_obs,
@@ -851,7 +915,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
                 raise ValueError(f"seed list must have {self.num_envs} entries, got {len(seeds)}")
         if options and "params" in options:
             self.params = coerce_params(self.task, options["params"])
-        self._params_dev = jax.device_put(self.params)  # one transfer, not one per step
+        self._set_params_dev(jax.device_put(self.params))  # one transfer, not one per step
         self._limit_dev = self._limit_operand()
         keys = _seed_keys(seeds)
         if self._batch_sharding is not None:
@@ -865,13 +929,14 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         return obs, {"state": truth, "_state": np.ones(self.num_envs, dtype=bool)}
 
     def step(self, actions: Any):
-        if self._state is None:
+        if self._packed_state is None:
             raise RuntimeError("call reset() before step()")
         a = check_action(actions, self.task.action_size, self.num_envs)
         a_dev = jnp.asarray(a) if self._batch_sharding is None else jax.device_put(a, self._batch_sharding)
-        self._keys, self._state, self._needs_reset, packed = self._step_fn(
-            self._keys, self._state, self._needs_reset, a_dev, self._params_dev, self._limit_dev
+        self._keys, self._packed_state, self._needs_reset, packed = self._packed_step()(
+            self._keys, self._packed_state, self._needs_reset, a_dev, self._params_packed, self._limit_dev
         )
+        self._state_cache = None
         packed = np.asarray(packed)
         cols: dict[str, np.ndarray] = {}
         i = 0
@@ -890,10 +955,10 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         info["_diverged"] = mask
         terminated = cols["terminated"][:, 0] > 0.5
         truncated = cols["truncated"][:, 0] > 0.5
-        if "final_obs" in cols:
-            info["final_obs"] = _to_obs(cols["final_obs"], self.observation_space)
+        if "final_obs" in cols:  # clipped to the observation space inside the jitted step
+            info["final_obs"] = cols["final_obs"].astype(np.float32)
             info["_final_obs"] = terminated | truncated
-        obs = _to_obs(cols["obs"], self.observation_space)
+        obs = cols["obs"].astype(np.float32)
         return obs, cols["reward"][:, 0].astype(np.float64), terminated, truncated, info
 
     def render(self):
@@ -920,13 +985,15 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
     @property
     def carry(self) -> VectorCarry:
         """The env's device state as one pytree (input of the functions from :func:`make_rollout`)."""
-        if self._state is None:
+        if self._packed_state is None:
             raise RuntimeError("call reset() before using the carry")
         return VectorCarry(self._keys, self._state, self._needs_reset, self._params_dev)
 
     @carry.setter
     def carry(self, value: VectorCarry) -> None:
-        self._keys, self._state, self._needs_reset, self._params_dev = VectorCarry(*value)
+        keys, state, needs_reset, params = VectorCarry(*value)
+        self._keys, self._state, self._needs_reset = keys, state, needs_reset
+        self._set_params_dev(params)
 
     def rollout(self, policy_fn: Callable[[Any, Any, Any], Any], num_steps: int, policy_params: Any = None,
                 key: Any = None) -> Rollout:
@@ -937,7 +1004,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         calls of :meth:`step` with the policy's actions; returns a :class:`Rollout` of JAX arrays (K, N, ...).
         The jitted function is cached per (policy_fn, num_steps): pass the same function object each time.
         """
-        if self._state is None:
+        if self._packed_state is None:
             raise RuntimeError("call reset() before rollout()")
         cache = self.__dict__.setdefault("_rollout_fns", {})
         fn = cache.get((policy_fn, int(num_steps)))

@@ -213,9 +213,16 @@ def test_vector_step_state_has_the_reset_types(env_id):
     venv = gym.make_vec(env_id, 3, vectorization_mode="vector_entry_point")
     venv.reset(seed=0)
     ve = venv.unwrapped
-    before = _avals((ve._keys, ve._state, ve._needs_reset))
-    venv.step(np.zeros((3, venv.single_action_space.shape[0]), np.float32))
-    assert _avals((ve._keys, ve._state, ve._needs_reset)) == before
+    acts = np.zeros((3, venv.single_action_space.shape[0]), np.float32)
+    # the device step on the reset's own pytree (what an unpacked carry, N > PACK_STATE_MAX_ENVS, passes)
+    keys, state = ve._reset_fn(ve._keys, ve._params_dev)
+    out = jax.eval_shape(ve._device_step, keys, state, ve._needs_reset, jnp.asarray(acts), ve._params_dev,
+                         ve._limit_operand())
+    assert _avals(tuple(out[:3])) == _avals((keys, state, ve._needs_reset))
+    # and the packed carry the env's own step passes
+    before = _avals((ve._keys, ve._packed_state, ve._needs_reset))
+    venv.step(acts)
+    assert _avals((ve._keys, ve._packed_state, ve._needs_reset)) == before
     venv.close()
 
 
@@ -223,10 +230,10 @@ def test_episode_limit_is_an_operand_not_a_recompile():
     """Vector envs that differ only in max_episode_steps share one jitted step (and its compile); each still
     truncates at its own limit."""
     envs = {lim: gym.make_vec(ENV_ID, num_envs=3, max_episode_steps=lim) for lim in (4, 7)}
-    assert envs[4].unwrapped._step_fn is envs[7].unwrapped._step_fn
     zero = np.zeros((3, envs[4].single_action_space.shape[0]), np.float32)
     for lim, venv in envs.items():
         venv.reset(seed=2)
+        assert venv.unwrapped._packed_step() is envs[4].unwrapped._packed_step()
         ends = [bool(np.any(venv.step(zero)[3])) for _ in range(lim)]
         assert ends == [False] * (lim - 1) + [True], (lim, ends)
         venv.close()
@@ -239,3 +246,48 @@ def test_batched_seed_keys_equal_one_key_per_seed():
     for seeds in ([0, 1, 7, 2**31 - 1], [2**31 + 3, 5], list(range(100, 140))):
         want = np.stack([np.asarray(jax.random.PRNGKey(s)) for s in seeds])
         np.testing.assert_array_equal(np.asarray(_seed_keys(seeds)), want)
+
+
+def test_tree_packer_round_trip_is_exact_for_every_dtype():
+    """Packing keeps each dtype in its own array: ints past float32's 2^24, bools and float64 come back exactly."""
+    from sixdof.envs.packing import TreePacker
+
+    n = 5
+    tree = {"t": jnp.arange(n, dtype=jnp.int32) + 2**24 + 1, "flag": jnp.arange(n) % 2 == 0,
+            "x": (jnp.linspace(0.0, 1.0, n * 6).reshape(n, 2, 3), jnp.ones((n,), jnp.float32) / 3)}
+    packer = TreePacker(tree, batch_ndim=1)
+    packed = jax.jit(packer.pack)(tree)
+    assert len(packed) == len(set(str(x.dtype) for x in jax.tree_util.tree_leaves(tree)))
+    assert all(p.shape[0] == n for p in packed)
+    back = jax.jit(packer.unpack)(packed)
+    for a, b in zip(jax.tree_util.tree_leaves(back), jax.tree_util.tree_leaves(tree)):
+        assert a.dtype == b.dtype and a.shape == b.shape
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert TreePacker(tree, 1) == packer and hash(TreePacker(tree, 1)) == hash(packer)
+    assert TreePacker(tree, 1, enabled=False) != packer
+    assert TreePacker(tree, 1, enabled=False).pack(tree) is tree
+    unbatched = TreePacker({"a": jnp.zeros(()), "b": jnp.ones((3, 3))}, batch_ndim=0)
+    assert [p.shape for p in unbatched.pack({"a": jnp.zeros(()), "b": jnp.ones((3, 3))})] == [(10,)]
+    with pytest.raises(ValueError, match="expected 1 packed arrays"):
+        unbatched.unpack(())
+
+
+def test_packed_and_unpacked_vector_carry_step_alike():
+    """The packed carry (small N) and the plain pytree carry (large N) are the same env: equal trajectories."""
+    n, steps = 3, 25
+    runs = []
+    for pack_max in (512, 0):
+        venv = gym.make_vec(ENV_ID, num_envs=n, max_episode_steps=10)
+        venv.unwrapped.PACK_STATE_MAX_ENVS = pack_max
+        obs, _ = venv.reset(seed=4)
+        assert venv.unwrapped._state_packer.enabled == (pack_max > 0)
+        rng = np.random.default_rng(0)
+        rows = [obs]
+        for _ in range(steps):
+            obs, r, te, tr, info = venv.step(rng.uniform(-1, 1, (n, 4)).astype(np.float32))
+            rows += [obs, r, te, tr, info["state"]]
+        rows.append(np.asarray(venv.unwrapped.state.task.x))
+        runs.append(rows)
+        venv.close()
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)
