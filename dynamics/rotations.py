@@ -16,6 +16,8 @@ Sec. 2.2 (Euler angles) and 2.3 (unit quaternions).
 
 from __future__ import annotations
 
+import numpy as np
+
 from sixdof.dynamics.backend import Array, namespace, stack
 
 __all__ = [
@@ -39,8 +41,18 @@ __all__ = [
 def cross(a: Array, b: Array) -> Array:
     """a x b for 3-vectors, written out by components (on numpy about 10x cheaper than np.cross, which spends
     ~80 us on axis handling for a 3-vector; the same products and differences)."""
+    if type(a) is np.ndarray and type(b) is np.ndarray and a.dtype == _F64 and b.dtype == _F64 \
+            and a.shape == _VEC3 and b.shape == _VEC3:
+        # float64 3-vectors on numpy: Python float math (the same IEEE products and differences, bit-identical)
+        # costs ~1 us where indexing and ufuncs on the 3-vectors cost ~5 us
+        a0, a1, a2 = a.tolist()
+        b0, b1, b2 = b.tolist()
+        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
     xp = namespace(a, b)
     return stack(xp, [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+_F64, _VEC3 = np.dtype(np.float64), (3,)
 
 
 def skew(v: Array) -> Array:

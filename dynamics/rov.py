@@ -66,6 +66,7 @@ from sixdof.dynamics.marine_effects import (
     with_current_offset,
 )
 from sixdof.dynamics.params import array_field, params_dataclass, require_positive, require_spd
+from sixdof.dynamics.rotations import cross
 
 Array = Any
 
@@ -380,6 +381,8 @@ _I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
 def _cross(a: Array, b: Array) -> Array:
+    if type(a) is np.ndarray and type(b) is np.ndarray:
+        return cross(a, b)  # numpy: on Python floats (the same products and differences)
     return a[_I1] * b[_I2] - a[_I2] * b[_I1]
 
 

@@ -517,3 +517,24 @@ def test_component_derivative_equals_the_matrix_equations(backend):
             args = tuple(jnp.asarray(a) if isinstance(a, np.ndarray) else a for a in args)
         got = np.asarray(qc.quad_derivative(*args[:3], wind_world=args[3], f_ext_world=args[4], tau_ext_body=args[5]))
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12 * np.max(np.abs(want)))
+
+
+def test_cross_numpy_fast_path_is_bit_identical_and_keeps_other_dtypes():
+    """rotations.cross on float64 numpy 3-vectors runs on Python floats: the same products and differences as
+    the component formula (bit-identical), against np.cross to rounding; float32 and JAX keep their dtype."""
+    from sixdof.dynamics.rotations import cross
+    from sixdof.dynamics.rov import _cross
+
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        a, b = rng.normal(size=3) * rng.uniform(0.0, 100.0), rng.normal(size=3)
+        formula = np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+        got = cross(a, b)
+        assert got.dtype == np.float64 and got.shape == (3,)
+        np.testing.assert_array_equal(got, formula)
+        np.testing.assert_array_equal(_cross(a, b), formula)
+        np.testing.assert_allclose(got, np.cross(a, b), rtol=1e-12, atol=1e-12)
+    a32 = np.ones(3, np.float32)
+    assert cross(a32, np.array([1.0, 2.0, 3.0], np.float32)).dtype == np.float32
+    jnp = pytest.importorskip("jax.numpy")
+    np.testing.assert_allclose(np.asarray(cross(jnp.asarray([1.0, 0, 0]), jnp.asarray([0, 1.0, 0]))), [0, 0, 1])
