@@ -14,7 +14,10 @@ observation, gives the task's ``divergence_reward``, and ends the episode with `
 Speed: the vector env's autoreset resets only the sub-envs that ended (a fixed-size gather -> vmapped reset
 -> scatter, :meth:`SixDofVectorEnv.reset_capacity` of them per step; a full batch reset only when more ended
 at once). :meth:`SixDofVectorEnv.rollout` / :func:`make_rollout` run K steps with a JAX policy in one jitted
-``lax.scan`` on the device (equal to K calls of ``step``).
+``lax.scan`` on the device (equal to K calls of ``step``). Between Python-level steps the vector env carries its
+parameters, and up to :attr:`SixDofVectorEnv.PACK_STATE_MAX_ENVS` sub-envs also its state, packed into one
+array per dtype (:class:`~sixdof.envs.packing.TreePacker`), because a jitted call pays per array argument;
+observations are clipped to the observation space inside the jitted step.
 
 Compile cache: the first JAX shell of a process turns on JAX's persistent compilation cache
 (:func:`enable_compile_cache`), so a task's jitted reset/step compiles once per machine, not once per process:
@@ -1007,11 +1010,19 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         if self._packed_state is None:
             raise RuntimeError("call reset() before rollout()")
         cache = self.__dict__.setdefault("_rollout_fns", {})
-        fn = cache.get((policy_fn, int(num_steps)))
-        if fn is None:
-            fn = cache[(policy_fn, int(num_steps))] = make_rollout(self, policy_fn, num_steps)
+        sp, pp = self._state_packer, self._params_packer
+        fn = cache.get((policy_fn, int(num_steps), sp, pp))
+        if fn is None:  # the rollout on the packed carry (the pytree carry would cost an unpack/pack per call)
+            run = make_rollout(self, policy_fn, num_steps)
+
+            def packed_run(keys, state, needs_reset, params, policy_params, key):
+                carry, batch = run(VectorCarry(keys, sp.unpack(state), needs_reset, pp.unpack(params)), policy_params, key)
+                return carry.keys, sp.pack(carry.state), carry.needs_reset, batch
+
+            fn = cache[(policy_fn, int(num_steps), sp, pp)] = jax.jit(packed_run)
         if key is None:
             key = jax.random.PRNGKey(0)
-        carry, batch = fn(self.carry, policy_params, key)
-        self.carry = carry
+        self._keys, self._packed_state, self._needs_reset, batch = fn(
+            self._keys, self._packed_state, self._needs_reset, self._params_packed, policy_params, key)
+        self._state_cache = None
         return batch
