@@ -72,7 +72,7 @@ class TreePacker:
         """The leaves of ``tree`` (same structure as the example) concatenated along a last axis, per dtype."""
         if not self.enabled:
             return tree
-        leaves = self.treedef.flatten_up_to(tree)
+        leaves = self.treedef.flatten_up_to(tree)  # type: ignore[attr-defined]  # PyTreeDef method (jaxlib, untyped here)
         batch = tuple(jnp.shape(leaves[0])[: self.batch_ndim]) if leaves else ()
         parts: list[list[Any]] = [[] for _ in self.dtypes]
         for leaf, spec in zip(leaves, self.specs):
