@@ -63,6 +63,7 @@ def _leaves(obj: Any):
 
 
 _PLAIN = (np.ndarray, np.generic, float, int, bool, complex, type(None), str)
+_F64 = np.dtype(np.float64)
 
 
 def namespace(*args: Any):
@@ -109,6 +110,9 @@ def check_array(name: str, x: Any, shape: tuple[int, ...] | None = None) -> Any:
     Raises ``ValueError`` naming ``name`` with the offending shape or the indices of non-finite values.
     Inside JAX transformations only the (static) shape is checked.
     """
+    if type(x) is np.ndarray and x.dtype == _F64 and (shape is None or x.shape == tuple(shape)):
+        if np.isfinite(x).all():  # the common numpy case, without the conversions below
+            return x
     if is_jax(x):
         arr = x
     else:
