@@ -583,7 +583,7 @@ class VectorCarry(NamedTuple):
     """Everything a native vector env carries between steps (a pytree, on the device)."""
 
     keys: Any  # (N, 2) per-sub-env JAX keys
-    state: Any  # batched ShellState
+    state: Any  # batched ShellState (its params None when the env has no randomisation: ``params`` apply)
     needs_reset: Any  # (N,) bool: NEXT_STEP autoreset pending
     params: Any  # the env's nominal parameters (per-episode randomised ones are in state.params)
 
@@ -727,7 +727,11 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         self._truth_size = int(jax.eval_shape(
             lambda k: task.truth(self._core.reset_key(k, self.params)[1].task), jax.random.PRNGKey(0)).shape[0])
         self.num_shards = resolve_shards(self.num_envs, num_shards)
-        vreset = jax.vmap(self._core.reset_key, in_axes=(0, None))
+        # Without randomisation every sub-env runs on the nominal parameters: the carry then holds no per-env
+        # copy of them (state.params is None; ~87 leaves, 158 values per QuadHover sub-env) and the step reads
+        # the nominal ones, which it is passed anyway.
+        self._shared_params = not self._core.randomize
+        vreset = jax.vmap(self._reset_one, in_axes=(0, None))
         self._device_step: Any = self._batched_step  # the step as traced inside jit (make_rollout scans it)
         self._batch_sharding: Any = None
         if self.num_shards > 1:  # every shard steps (and resets) its own sub-envs on its own device
@@ -818,7 +822,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         """
         n = mask.shape[0]
         m = self.reset_capacity(n)
-        vreset = jax.vmap(self._core.reset_key, in_axes=(0, None))
+        vreset = jax.vmap(self._reset_one, in_axes=(0, None))
 
         def none(ops):
             return ops
@@ -842,6 +846,23 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         branch = jnp.where(count == 0, 0, jnp.where(count <= m, 1, 2))
         return jax.lax.switch(branch, (none, some, full), (keys_dst, state_dst))
 
+    def _reset_one(self, key: Any, params: Any) -> tuple[Any, ShellState]:
+        """One sub-env's reset (vmapped by the callers); without randomisation the state carries no params."""
+        key, state = self._core.reset_key(key, params)
+        return key, (state._replace(params=None) if self._shared_params else state)
+
+    def _step_one(self, params: Any) -> Callable:
+        """One sub-env's step ``(key, state, action) -> (key, state, out)`` (vmapped by the caller), on the
+        nominal ``params`` when the state carries none."""
+        if not self._shared_params:
+            return self._core.step_key
+
+        def step(key, state, action):
+            key, new_state, out = self._core.step_key(key, state._replace(params=params), action)
+            return key, new_state._replace(params=None), out
+
+        return step
+
     @staticmethod
     def reset_capacity(num_envs: int) -> int:
         """How many sub-envs one step resets through the cheap gather/scatter path (more fall back to a full
@@ -861,7 +882,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         ``limit`` (int32 scalar, :meth:`_limit_operand`) is the episode limit: an operand, not a constant, so
         vector envs that differ only in ``max_episode_steps`` share one compiled step.
         """
-        keys2, st2, out = jax.vmap(self._core.step_key)(keys, state, actions)
+        keys2, st2, out = jax.vmap(self._step_one(params))(keys, state, actions)
         truncated = out["diverged"] | (st2.t >= limit)
         terminated = out["terminated"]
         obs = out["obs"]
@@ -971,7 +992,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
 
         if self._renderer is None:
             self._renderer = Renderer(self.task.render_spec, human=False)
-        st = jax.tree_util.tree_map(lambda x: x[0], self._state)
+        st = jax.tree_util.tree_map(lambda x: x[0], self.state)
         data = {k: np.asarray(v) for k, v in self.task.render_data(st.task, st.params).items()}
         return self._renderer.draw(data, np.asarray(data["position"])[None])
 
@@ -982,8 +1003,14 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
 
     @property
     def state(self) -> Any:
-        """The batched shell state (leading axis = sub-env)."""
-        return self._state
+        """The batched shell state (leading axis = sub-env), ``params`` included (the nominal ones broadcast
+        over the sub-envs when the env has no randomisation; the carry itself then holds none)."""
+        st = self._state
+        if st is None or st.params is not None:
+            return st
+        n = self.num_envs
+        return st._replace(params=jax.tree_util.tree_map(lambda p: jnp.broadcast_to(p, (n,) + jnp.shape(p)),
+                                                         self._params_dev))
 
     @property
     def carry(self) -> VectorCarry:

@@ -77,7 +77,7 @@ def test_masked_reset_equals_full_reset_for_any_count():
     venv.reset(seed=3)
     keys, state, params = venv._keys, venv._state, venv._params_dev
     other_keys = jax.vmap(lambda k: jax.random.fold_in(k, 7))(keys)
-    fresh_keys, fresh = jax.vmap(venv._core.reset_key, in_axes=(0, None))(other_keys, params)
+    fresh_keys, fresh = jax.vmap(venv._reset_one, in_axes=(0, None))(other_keys, params)
     fn = jax.jit(venv._reset_where)
     rng = np.random.default_rng(1)
     for count in (0, 3, venv.reset_capacity(n), 10, n):
@@ -291,3 +291,26 @@ def test_packed_and_unpacked_vector_carry_step_alike():
         venv.close()
     for a, b in zip(*runs):
         np.testing.assert_array_equal(a, b)
+
+
+def test_vector_carry_holds_params_only_when_randomised():
+    """Without randomisation the carry holds no per-sub-env parameter copy (the nominal ones apply); the public
+    ``state`` still shows them broadcast, and sub-env i still equals the single env reset with seed + i."""
+    n = 3
+    venv = gym.make_vec(ENV_ID, num_envs=n)
+    obs, _ = venv.reset(seed=5)
+    u = venv.unwrapped
+    assert u._state.params is None and u.carry.state.params is None
+    mass = np.asarray(u.state.params.vehicle.mass)
+    assert mass.shape == (n,) and np.all(mass == float(u.params.vehicle.mass))
+    act = np.random.default_rng(0).uniform(-1, 1, (6, n, 4)).astype(np.float32)
+    rows = [venv.step(a)[0] for a in act]
+    env = gym.make(ENV_ID)
+    o1, _ = env.reset(seed=5 + 1)
+    np.testing.assert_allclose(obs[1], o1, rtol=1e-5, atol=1e-6)
+    for a, row in zip(act, rows):
+        np.testing.assert_allclose(row[1], env.step(a[1])[0], rtol=1e-5, atol=1e-5)
+    rnd = gym.make_vec(ENV_ID, num_envs=n, randomize={"vehicle.mass": 0.2})
+    rnd.reset(seed=5)
+    assert np.asarray(rnd.unwrapped._state.params.vehicle.mass).shape == (n,)
+    venv.close(), rnd.close(), env.close()
