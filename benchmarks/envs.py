@@ -3,8 +3,9 @@ Gymnasium's default wrappers: TimeLimit, OrderEnforcing, PassiveEnvChecker) and 
 from ``gymnasium.make_vec`` at N = 1, 64, 1024, 4096, all effects on (sensor noise, actuator lag, disturbances).
 
 Run: ``python -m sixdof.benchmarks.envs [--quick] [--ids QuadHover-v0,...] [--sizes 1,64] [--graph | --graph-only]
-[--compile] [--cpu-devices 2] [--integration]``. ``--integration`` times each id with its default
-integration and with ``sixdof.envs.registration.earlier_integration(id)`` side by side.
+[--compile] [--cpu-devices 2] [--integration] [--carry]``. ``--integration`` times each id with its default
+integration and with ``sixdof.envs.registration.earlier_integration(id)`` side by side; ``--carry`` times the
+vector env's default carry against its alternatives (``benchmarks/carry.py``).
 
 ``--compare crazyflow`` instead compares QuadHover-v0 with crazyflow 0.4.0's DroneReachPos-v0 (installed by the
 benchmark into ``benchmarks/.crazyflow-venv``, its own venv: crazyflow needs another JAX; run as a subprocess,
@@ -371,6 +372,8 @@ def main(argv=None) -> None:
     ap.add_argument("--compile-only", action="store_true", help="print only the compile-time table (no step rates)")
     ap.add_argument("--integration", action="store_true",
                     help="compare each id's default integration with earlier_integration(id) (steps/s, interleaved)")
+    ap.add_argument("--carry", action="store_true",
+                    help="compare the vector env's carry layouts (benchmarks/carry.py; default --sizes 64,4096)")
     ap.add_argument("--cpu-devices", type=int, default=1,
                     help="CPU devices JAX exposes (sixdof.envs.sharding.use_cpu_devices): with 2 the vector envs "
                          "split their batch over both cores; the crazyflow comparison then adds a sharded column")
@@ -382,6 +385,13 @@ def main(argv=None) -> None:
     if args.compare == "crazyflow":
         sizes = [int(s) for s in (args.sizes or "1,1024,4096").split(",")]
         compare_crazyflow(sizes, repeats=3 if args.quick else 5, min_time=0.2 if args.quick else 0.5)
+        return
+    if args.carry:
+        from sixdof.benchmarks.carry import compare_carry
+
+        compare_carry(args.ids.split(",") if args.ids != ",".join(ENV_IDS) else ["QuadHover-v0", "AUVDepth-v0",
+                      "ROVStationKeep-v0"], [int(s) for s in (args.sizes or "64,4096").split(",")],
+                      repeats=3 if args.quick else 5)
         return
     args.sizes = args.sizes or "1,64,1024,4096"
     repeats = 1 if args.quick else 5
