@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 import os
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import jax
@@ -36,7 +36,8 @@ def carry_stepper(env_id: str, n: int, **overrides: Any) -> Callable[[], int]:
     for name, value in overrides.items():
         setattr(venv.unwrapped, name, value)
     venv.reset(seed=0)
-    acts = np.random.default_rng(0).uniform(-1, 1, size=(8, n) + venv.single_action_space.shape).astype(np.float32)
+    shape = cast(tuple[int, ...], venv.single_action_space.shape)  # a Box
+    acts = np.random.default_rng(0).uniform(-1, 1, size=(8, n) + shape).astype(np.float32)
     venv.step(acts[0])
     count = {"k": 0}
 
