@@ -314,3 +314,12 @@ def test_vector_carry_holds_params_only_when_randomised():
     rnd.reset(seed=5)
     assert np.asarray(rnd.unwrapped._state.params.vehicle.mass).shape == (n,)
     venv.close(), rnd.close(), env.close()
+
+
+def test_carry_benchmark_prints_every_variant(capsys):
+    """``python -m sixdof.benchmarks.envs --carry`` builds the default carry and each alternative and prints them."""
+    from sixdof.benchmarks.carry import compare_carry
+
+    compare_carry([ENV_ID], [3], repeats=1, min_time=0.01)
+    table = capsys.readouterr().out.splitlines()[-1]
+    assert table.split("|")[1].strip() == ENV_ID and "(packed)" in table and table.count("x)") == 2
