@@ -47,7 +47,8 @@ class TreePacker:
             if len(shape) < self.batch_ndim:
                 raise ValueError(f"a leaf of shape {shape} lacks the {self.batch_ndim} batch axes")
             item = shape[self.batch_ndim :]
-            dtype = str(jnp.asarray(leaf).dtype) if not hasattr(leaf, "dtype") else str(leaf.dtype)
+            # canonical: a numpy float64 leaf inside a float32 trace is packed (and comes out) as float32
+            dtype = str(jax.dtypes.canonicalize_dtype(np.dtype(leaf.dtype) if hasattr(leaf, "dtype") else jnp.asarray(leaf).dtype))
             if dtype not in dtypes:
                 dtypes.append(dtype)
                 widths.append(0)

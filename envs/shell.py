@@ -437,8 +437,8 @@ class SixDofEnv(gym.Env):
         self._key: Any = None
         self._trajectory: list[np.ndarray] = []
         self._renderer: Any = None
-        self._flat: Any = None  # JAX backend: the shell state raveled into one vector (fast dispatch)
-        self._unravel: Any = None
+        self._flat: Any = None  # JAX backend: the shell state packed into one array per dtype (fast dispatch)
+        self._packer: Any = None
         self._cache_key = _cache_key(task, self._core)
         if self.backend == "jax":
             enable_compile_cache()
@@ -446,23 +446,18 @@ class SixDofEnv(gym.Env):
             self._reset_fn = cached[0] if cached else jax.jit(self._reset_flat)
             self._step_fn: Any = None  # built on the first reset, when the state's structure is known
 
-    # The JAX path carries the whole shell state as one flat vector, so each step is a single jitted
-    # call with three array arguments (per-leaf dispatch of a ~100-leaf pytree would dominate the step).
+    # The JAX path carries the whole shell state packed into one array per dtype (TreePacker: exact for the
+    # int step counter, which ravel_pytree would have put into float32), so each step is a single jitted call
+    # with a few array arguments (per-leaf dispatch of a ~100-leaf pytree would dominate the step).
     def _reset_flat(self, key: Any, params: Any):
-        from jax.flatten_util import ravel_pytree
-
         key, state = self._core.reset_key(key, params)
-        flat, _ = ravel_pytree(state)
-        return key, flat, state
+        return key, TreePacker(state, batch_ndim=0).pack(state), state
 
     def _make_step_fn(self, state: ShellState):
-        from jax.flatten_util import ravel_pytree
-
-        flat, unravel = ravel_pytree(state)
-        self._unravel = unravel
+        packer = self._packer = TreePacker(state, batch_ndim=0)
         key = None
         if self._cache_key is not None:
-            key = self._cache_key + (jax.tree_util.tree_structure(state), flat.shape, str(flat.dtype))
+            key = self._cache_key + ("packed", packer)
             cached = _JIT_CACHE.get(key)
             if cached is not None:
                 self._step_fn = cached[1]
@@ -470,9 +465,9 @@ class SixDofEnv(gym.Env):
         info_keys = tuple(self.task.info_keys)
 
         def step_flat(key, flat, action):
-            key, new_state, out = self._core.step_key(key, unravel(flat), action)
-            new_flat, _ = ravel_pytree(new_state)
-            dtype = new_flat.dtype
+            key, new_state, out = self._core.step_key(key, packer.unpack(flat), action)
+            new_flat = packer.pack(new_state)
+            dtype = jnp.result_type(out["truth"])  # the state's float dtype
             packed = jnp.concatenate([
                 jnp.asarray(out["obs"], dtype).ravel(),
                 jnp.stack([jnp.asarray(out["reward"], dtype), jnp.asarray(out["terminated"], dtype),
@@ -575,7 +570,7 @@ class SixDofEnv(gym.Env):
     def state(self) -> ShellState | None:
         """The current shell state (task state, last observation, step count, episode parameters)."""
         if self._state is None and self._flat is not None:
-            self._state = self._unravel(self._flat)
+            self._state = self._packer.unpack(self._flat)
         return self._state
 
 

@@ -323,3 +323,47 @@ def test_carry_benchmark_prints_every_variant(capsys):
     compare_carry([ENV_ID], [3], repeats=1, min_time=0.01)
     table = capsys.readouterr().out.splitlines()[-1]
     assert table.split("|")[1].strip() == ENV_ID and "(packed)" in table and table.count("x)") == 2
+
+
+def test_single_env_step_counter_is_exact_past_float32():
+    """The single JAX env carries its int32 step counter in its own packed array: it counts exactly past 2^24,
+    where a float32 vector (ravel_pytree's common dtype) would stop counting."""
+    env = gym.make(ENV_ID, max_episode_steps=None, disable_env_checker=True).unwrapped
+    env.reset(seed=0)
+    st = env.state
+    env._flat = env._packer.pack(st._replace(t=jnp.asarray(2**24 + 1, dtype=st.t.dtype)))
+    env._state = None
+    env.step(np.zeros(4, np.float32))
+    assert int(env.state.t) == 2**24 + 2
+
+
+F32_SCRIPT = r'''
+import warnings
+warnings.filterwarnings("error", message="Explicitly requested dtype")  # a float64 leaf packed in float32
+import jax, numpy as np, gymnasium as gym, sixdof
+assert not jax.config.jax_enable_x64
+for env_id in ("QuadHover-v0", "ROVStationKeep-v0"):
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=3)
+    venv = gym.make_vec(env_id, num_envs=2)
+    vobs, _ = venv.reset(seed=2)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a = rng.uniform(-1, 1, (2,) + env.action_space.shape).astype(np.float32)
+        obs, r, te, tr, info = env.step(a[1])
+        vobs, vr, vte, vtr, vinfo = venv.step(a)
+        assert obs.dtype == np.float32 and vobs.dtype == np.float32
+        np.testing.assert_allclose(vobs[1], obs, rtol=1e-4, atol=1e-4)  # sub-env 1 == the single env, seed + 1
+        if te or tr:
+            break
+    assert int(env.unwrapped.state.t) >= 1 and str(env.unwrapped.state.t.dtype) == "int32"
+print("ok")
+'''
+
+
+def test_float32_envs_run_and_agree():
+    """The default precision (float32, no JAX_ENABLE_X64) as users run it: the single env and the packed vector
+    carry step, sub-env i equals the single env at seed + i, and no float64 leaf is packed into float32."""
+    env = {**os.environ, "JAX_ENABLE_X64": "0"}
+    proc = subprocess.run([sys.executable, "-c", F32_SCRIPT], capture_output=True, text=True, timeout=600, env=env)
+    assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-3000:]
