@@ -342,7 +342,8 @@ import warnings
 warnings.filterwarnings("error", message="Explicitly requested dtype")  # a float64 leaf packed in float32
 import jax, numpy as np, gymnasium as gym, sixdof
 assert not jax.config.jax_enable_x64
-for env_id in ("QuadHover-v0", "ROVStationKeep-v0"):
+from sixdof.envs.registration import ENV_IDS
+for env_id in sorted(ENV_IDS):
     env = gym.make(env_id)
     obs, _ = env.reset(seed=3)
     venv = gym.make_vec(env_id, num_envs=2)
@@ -362,8 +363,8 @@ print("ok")
 
 
 def test_float32_envs_run_and_agree():
-    """The default precision (float32, no JAX_ENABLE_X64) as users run it: the single env and the packed vector
-    carry step, sub-env i equals the single env at seed + i, and no float64 leaf is packed into float32."""
+    """The default precision (float32, no JAX_ENABLE_X64) as users run it, for every id: the single env and the
+    packed vector carry step, sub-env i equals the single env at seed + i, and no float64 leaf is packed."""
     env = {**os.environ, "JAX_ENABLE_X64": "0"}
     proc = subprocess.run([sys.executable, "-c", F32_SCRIPT], capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-3000:]
