@@ -57,7 +57,6 @@ class TreePacker:
             specs.append(_LeafSpec(g, widths[g], size, item, dtype))
             widths[g] += size
         self.dtypes = tuple(dtypes)
-        self.widths = tuple(widths)
         self.specs = tuple(specs)
 
     def _signature(self) -> tuple:

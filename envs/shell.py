@@ -45,11 +45,10 @@ from sixdof.dynamics.effects import get_path, set_path
 from sixdof.envs.sharding import batch_mesh, batch_sharding, resolve_shards, shard_batched
 
 if HAS_JAX:
-    from sixdof.envs.packing import TreePacker
-
-if HAS_JAX:
     import jax
     import jax.numpy as jnp
+
+    from sixdof.envs.packing import TreePacker
 
 __all__ = ["ShellState", "SixDofEnv", "SixDofVectorEnv", "randomize_params", "check_action", "get_param", "set_param",
            "enable_compile_cache", "compile_cache_dir", "make_rollout", "Rollout", "VectorCarry", "BOOL_INFO_KEYS"]
@@ -645,7 +644,7 @@ def make_rollout(venv: "SixDofVectorEnv", policy_apply: Callable[[Any, Any, Any]
         info["diverged"] = cols["diverged"][..., 0] > 0.5
         info["state"] = cols["truth"]
         if "final_obs" in cols:
-            info["final_obs"] = to_obs(cols["final_obs"])
+            info["final_obs"] = cols["final_obs"].astype(jnp.float32)  # clipped inside the device step
         batch = Rollout(obs, actions, cols["reward"][..., 0], cols["terminated"][..., 0] > 0.5,
                         cols["truncated"][..., 0] > 0.5, info, to_obs(carry.state.obs), aux)
         return carry, batch
