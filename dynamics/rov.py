@@ -377,13 +377,9 @@ def command_to_thrust(command: Array, params: ROVParams, exponent: float = 1.0) 
     return xp.where(c >= 0, xp.asarray(params.thrust_max) * mag, xp.asarray(params.thrust_min) * mag)
 
 
-_I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
-
-
-def _cross(a: Array, b: Array) -> Array:
-    if type(a) is np.ndarray and type(b) is np.ndarray:
-        return cross(a, b)  # numpy: on Python floats (the same products and differences)
-    return a[_I1] * b[_I2] - a[_I2] * b[_I1]
+# a x b by components (rotations.cross). Not ``a[[1, 2, 0]] * b[[2, 0, 1]] - ...``: under JAX that indexing is a
+# gather, which XLA does not fuse; the vmapped ROV step at N = 4096 ran 2.9x slower with it (the same values)
+_cross = cross
 
 
 def _derivative_consts(x: Array, tau: Array, c: ROVConstants, v_c: Array, a_c: Array) -> Array:
