@@ -416,7 +416,8 @@ def _derivative_consts(x: Array, tau: Array, c: ROVConstants, v_c: Array, a_c: A
     g_eta = -xp.concatenate([(c.W - c.B) * down, _cross(c.r_g, c.W * down) - _cross(c.r_b, c.B * down)])
     cur = marine.matvec(c.M_A[:, 0:3], v_cb_dot)  # M_A nu_c_dot (angular part of nu_c is zero)
     nu_dot = marine.matvec(c.M_inv, tau - c_rb - c_a - damping - g_eta + cur)
-    q_dot = 0.5 * xp.concatenate([-(e @ nu2)[None], w * nu2 + _cross(e, nu2)])
+    e_nu2 = e @ nu2 if xp is np else e[0] * nu2[0] + e[1] * nu2[1] + e[2] * nu2[2]  # JAX: no reduction (1.03x)
+    q_dot = 0.5 * xp.concatenate([-e_nu2[None], w * nu2 + _cross(e, nu2)])
     return xp.concatenate([rot(nu1), q_dot, nu_dot])
 
 
@@ -516,8 +517,8 @@ def rov_step(
     xp = namespace(x, u, params, v_c_n, a_c_n)
     c = rov_constants(params, xp) if consts is None else consts
 
-    def wrench(f: Array) -> Array:
-        return c.B_T @ thruster_forces(f, params, c)
+    def wrench(f: Array) -> Array:  # B_T f; under JAX a sum of columns, not a batched dot (ROV env at N = 4096: 1.04x)
+        return marine.matvec(c.B_T, thruster_forces(f, params, c))
 
     tau = wrench(u)  # zero-order hold over the step (or the wrench at t)
     args = (tau, c, with_current_offset(v_c_n, params), a_c_n)

@@ -316,6 +316,7 @@ class AUVTask:
     """
 
     info_keys = INFO_KEYS
+    constants_field = "consts"  # the state field that :meth:`constants` rebuilds from the params (see Task)
 
     def __init__(self, mode: str = "depth", actuators: tuple[str, ...] | None = None, dt: float = 0.1,
                  substeps: int = 1, sensor_noise: bool = True, sensor_timing: bool = True, actuator_lag: bool = True,
@@ -548,8 +549,12 @@ class AUVTask:
                      meas_hist=init_history(meas, params.vehicle, params.dt),
                      refs=refs, t_change=t_change, waypoints=waypoints, wp_index=xp.asarray(0, dtype=xp.int32),
                      target=target, psi_ref=psi_ref, prev_action=xp.zeros(self.action_size), time=zero, energy=zero,
-                     time_in_tolerance=zero, consts=av.auv_constants(params.vehicle, xp))
+                     time_in_tolerance=zero, consts=self.constants(params, xp))
         return s, self._observe(s, params)
+
+    def constants(self, params: AUVTaskParams, xp: Any) -> av.AUVConstants:
+        """M, M^-1 and the hull coefficients of the episode's vehicle (effects applied): ``AUVState.consts``."""
+        return av.auv_constants(params.vehicle, xp)
 
     def step(self, s: AUVState, action: Array, params: AUVTaskParams, normal: Array, uniform: Array) -> StepResult:
         xp = namespace(action, normal, s.x)

@@ -44,6 +44,11 @@ class Task(Protocol):
         action_size: length of the normalised action vector.
         info_keys: names of the scalar metrics returned in ``StepResult.info`` (fixed for the task).
         obs_low, obs_high: bounds for the observation Box (may be +-inf).
+
+    Optional: a task whose state caches parameter-derived terms (mass matrix inverses, ...) names that state
+    field ``constants_field`` and rebuilds it with ``constants(params, xp)``. The native vector env then keeps
+    no per-sub-env copy of it when all sub-envs share the nominal parameters (no randomisation): it rebuilds
+    the field once per step from those parameters, instead of carrying (and copying) N identical copies.
     """
 
     obs_size: int

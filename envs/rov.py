@@ -265,6 +265,7 @@ class ROVTask:
     """Functional core of ``ROVStationKeep-v0`` (see :class:`ROVStationKeepEnv` for the manual)."""
 
     info_keys = INFO_KEYS
+    constants_field = "consts"  # the state field that :meth:`constants` rebuilds from the params (see Task)
 
     def __init__(self, control: str = "thrusters", dt: float = 0.1, substeps: int = 3, sensor_noise: bool = True,
                  sensor_timing: bool = True, thruster_lag: bool = True, current: bool = True,
@@ -420,8 +421,12 @@ class ROVTask:
                      imu=imu_s, usbl=usbl_s, depth=depth_s, dvl=dvl_init(params.dvl), mag=mag_init(params.mag),
                      meas_hist=init_history(meas, params.vehicle, params.dt), station=station,
                      psi_ref=psi_ref, prev_action=xp.zeros(self.action_size), time=z, energy=z, time_in_tolerance=z,
-                     consts=rv.rov_constants(params.vehicle, xp))
+                     consts=self.constants(params, xp))
         return s, self._observe(s, params)
+
+    def constants(self, params: ROVTaskParams, xp: Any) -> rv.ROVConstants:
+        """M, M^-1, B_T, damping, W, B of the episode's vehicle (effects applied): ``ROVState.consts``."""
+        return rv.rov_constants(params.vehicle, xp)
 
     def step(self, s: ROVState, action: Array, params: ROVTaskParams, normal: Array, uniform: Array) -> StepResult:
         # a diverging state overflows in numpy; the shell detects it (diverged) and keeps the last valid state

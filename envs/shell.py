@@ -840,10 +840,24 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         branch = jnp.where(count == 0, 0, jnp.where(count <= m, 1, 2))
         return jax.lax.switch(branch, (none, some, full), (keys_dst, state_dst))
 
+    def _strip_shared(self, state: ShellState) -> ShellState:
+        """The carried form of a sub-env's state without randomisation: no params, no parameter-derived
+        constants (the task's ``constants_field``); :meth:`_with_shared` restores them."""
+        field = getattr(self.task, "constants_field", None)
+        task_state = state.task._replace(**{field: None}) if field else state.task
+        return state._replace(task=task_state, params=None)
+
+    def _with_shared(self, state: ShellState, params: Any) -> ShellState:
+        """``state`` as the task sees it: the nominal ``params`` and the constants rebuilt from them (once per
+        call, unbatched under vmap: the same values the reset computed)."""
+        field = getattr(self.task, "constants_field", None)
+        task_state = state.task._replace(**{field: self.task.constants(params, jnp)}) if field else state.task
+        return state._replace(task=task_state, params=params)
+
     def _reset_one(self, key: Any, params: Any) -> tuple[Any, ShellState]:
         """One sub-env's reset (vmapped by the callers); without randomisation the state carries no params."""
         key, state = self._core.reset_key(key, params)
-        return key, (state._replace(params=None) if self._shared_params else state)
+        return key, (self._strip_shared(state) if self._shared_params else state)
 
     def _step_one(self, params: Any) -> Callable:
         """One sub-env's step ``(key, state, action) -> (key, state, out)`` (vmapped by the caller), on the
@@ -852,8 +866,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             return self._core.step_key
 
         def step(key, state, action):
-            key, new_state, out = self._core.step_key(key, state._replace(params=params), action)
-            return key, new_state._replace(params=None), out
+            key, new_state, out = self._core.step_key(key, self._with_shared(state, params), action)
+            return key, self._strip_shared(new_state), out
 
         return step
 
@@ -997,14 +1011,20 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
 
     @property
     def state(self) -> Any:
-        """The batched shell state (leading axis = sub-env), ``params`` included (the nominal ones broadcast
-        over the sub-envs when the env has no randomisation; the carry itself then holds none)."""
+        """The batched shell state (leading axis = sub-env), ``params`` and the task's parameter-derived
+        constants included (without randomisation the nominal ones, broadcast over the sub-envs: the carry
+        itself then holds neither)."""
         st = self._state
-        if st is None or st.params is not None:
+        if st is None or not self._shared_params:
             return st
         n = self.num_envs
-        return st._replace(params=jax.tree_util.tree_map(lambda p: jnp.broadcast_to(p, (n,) + jnp.shape(p)),
-                                                         self._params_dev))
+        broadcast = lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x))
+        task_state = st.task
+        field = getattr(self.task, "constants_field", None)
+        if field:
+            consts = self.task.constants(self._params_dev, jnp)
+            task_state = task_state._replace(**{field: jax.tree_util.tree_map(broadcast, consts)})
+        return st._replace(task=task_state, params=jax.tree_util.tree_map(broadcast, self._params_dev))
 
     @property
     def carry(self) -> VectorCarry:

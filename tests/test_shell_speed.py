@@ -316,6 +316,39 @@ def test_vector_carry_holds_params_only_when_randomised():
     venv.close(), rnd.close(), env.close()
 
 
+@pytest.mark.parametrize("env_id", ["ROVStationKeep-v0", "AUVDepth-v0"])
+def test_vector_carry_rebuilds_parameter_derived_constants(env_id):
+    """Without randomisation the marine carry holds no per-sub-env copy of the episode constants (M, M^-1, ...;
+    the task's ``constants_field``): the step rebuilds them from the nominal params. The public ``state`` shows
+    them, equal to the single env's; sub-env i still equals the single env at seed + i. With randomisation the
+    constants stay per sub-env and follow each sub-env's parameters."""
+    n = 3
+    venv = gym.make_vec(env_id, num_envs=n)
+    obs, _ = venv.reset(seed=2)
+    u = venv.unwrapped
+    assert u.task.constants_field == "consts" and u._state.task.consts is None
+    env = gym.make(env_id)
+    o1, _ = env.reset(seed=2 + 1)
+    single = env.unwrapped.state.task.consts
+    for name, a, b in zip(single._fields, u.state.task.consts, single):
+        if b is None:  # an effect the vehicle does not have (e.g. the AUV's fin_lift)
+            assert a is None, name
+            continue
+        assert np.shape(a) == (n,) + np.shape(b), name
+        np.testing.assert_array_equal(np.asarray(a)[1], np.asarray(b), err_msg=name)
+    shape = venv.single_action_space.shape
+    act = np.random.default_rng(1).uniform(-1, 1, (8, n) + shape).astype(np.float32)
+    np.testing.assert_allclose(obs[1], o1, rtol=1e-5, atol=1e-6)
+    for a in act:
+        np.testing.assert_allclose(venv.step(a)[0][1], env.step(a[1])[0], rtol=1e-5, atol=1e-5)
+    assert u._state.task.consts is None
+    rnd = gym.make_vec(env_id, num_envs=n, randomize={"vehicle.mass": 0.2})
+    rnd.reset(seed=2)
+    m_inv = np.asarray(rnd.unwrapped._state.task.consts.M_inv)
+    assert m_inv.shape == (n, 6, 6) and not np.allclose(m_inv[0], m_inv[1])
+    venv.close(), rnd.close(), env.close()
+
+
 def test_carry_benchmark_prints_every_variant(capsys):
     """``python -m sixdof.benchmarks.envs --carry`` builds the default carry and each alternative and prints them."""
     from sixdof.benchmarks.carry import compare_carry
