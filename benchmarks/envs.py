@@ -1,6 +1,8 @@
 """Env steps per second for every registered id: the single ``gymnasium.make`` env on JAX and on numpy (the SB3 path, with
 Gymnasium's default wrappers: TimeLimit, OrderEnforcing, PassiveEnvChecker) and the native JAX vector env
 from ``gymnasium.make_vec`` at N = 1, 64, 1024, 4096, all effects on (sensor noise, actuator lag, disturbances).
+All of them are built first and timed in interleaved rounds (medians), and the last column is the ratio
+QuadHover-v0 / id at the largest N (the issue's goal: the AUV and ROV ids within 2x of the quad).
 
 Run: ``python -m sixdof.benchmarks.envs [--quick] [--ids QuadHover-v0,...] [--sizes 1,64] [--graph | --graph-only]
 [--compile] [--cpu-devices 2] [--integration] [--carry]``. ``--integration`` times each id with its default
@@ -45,7 +47,7 @@ import jax
 import numpy as np
 
 import sixdof  # noqa: F401
-from sixdof.benchmarks.common import fmt_rate, median_rate, print_table
+from sixdof.benchmarks.common import fmt_rate, interleaved_median_rates, median_rate, print_table
 from sixdof.envs.registration import ENV_IDS
 
 
@@ -69,10 +71,6 @@ def single_stepper(env_id: str, backend: str = "auto", **kwargs: Any) -> Callabl
     return run
 
 
-def single_rate(env_id: str, repeats: int, min_time: float, backend: str = "auto") -> float:
-    return median_rate(single_stepper(env_id, backend), repeats, min_time)
-
-
 def vector_stepper(env_id: str, n: int, num_shards: int | None = None, **kwargs: Any) -> tuple[Callable[[], int], Any]:
     """(``run()`` doing one step of a fresh ``make_vec`` env of ``n`` sub-envs, the env)."""
     venv = gym.make_vec(env_id, num_envs=n, num_shards=num_shards, **kwargs)
@@ -88,13 +86,6 @@ def vector_stepper(env_id: str, n: int, num_shards: int | None = None, **kwargs:
         return n
 
     return run, venv
-
-
-def vector_rate(env_id: str, n: int, repeats: int, min_time: float, num_shards: int | None = None) -> float:
-    run, venv = vector_stepper(env_id, n, num_shards)
-    rate = median_rate(run, repeats, min_time)
-    venv.close()
-    return rate
 
 
 def compare_integration(ids: list[str], sizes: list[int], repeats: int, min_time: float) -> None:
@@ -406,27 +397,46 @@ def main(argv=None) -> None:
     if args.integration:
         compare_integration(args.ids.split(","), sizes, repeats=3 if args.quick else 5, min_time=min_time)
         return
-    print(f"# env steps/s (median of {repeats}); {platform.machine()}, {os.cpu_count()} CPUs, "
-          f"jax {jax.__version__} on {jax.default_backend()} ({len(jax.local_devices())} device(s); vector envs "
-          f"unsharded), x64={cast(Any, jax.config).jax_enable_x64}")
-    rows = []
-    for env_id in args.ids.split(","):
-        task = cast(Any, gym.make(env_id).unwrapped).task
-        p = task.default_params()
-        sub = getattr(p, "substeps", "?")
-        dt = getattr(p, "dt", getattr(task, "dt", "?"))
-        row = [env_id, f"{dt} s / {sub}", fmt_rate(single_rate(env_id, repeats, min_time)),
-               fmt_rate(single_rate(env_id, repeats, min_time, backend="numpy"))]
-        for n in sizes:
-            row.append(fmt_rate(vector_rate(env_id, n, repeats, min_time)))
-        rows.append(row)
-        print(f"  done {env_id}", flush=True)
-    print_table(["env id", "dt / substeps", "single make (JAX)", "single make (numpy)"]
-                + [f"make_vec N={n}" for n in sizes], rows)
+    print_rate_table(args.ids.split(","), sizes, repeats, min_time)
     if args.compile:
         print_compile_table(args.ids.split(","))
     if args.graph:
         print_graph(args.ids.split(","), sizes)
+
+
+REFERENCE_ID = "QuadHover-v0"
+
+
+def print_rate_table(ids: list[str], sizes: list[int], repeats: int, min_time: float) -> None:
+    """The main table: every id's single env (JAX, numpy) and native vector env at each N, all built first and
+    then timed in interleaved rounds (medians), with the ratio ``REFERENCE_ID / id`` at the largest N when the
+    reference id is among ``ids`` (the goal: the AUV and ROV ids within 2x of the quad)."""
+    print(f"# env steps/s (median of {repeats} interleaved rounds); {platform.machine()}, {os.cpu_count()} CPUs, "
+          f"jax {jax.__version__} on {jax.default_backend()} ({len(jax.local_devices())} device(s); vector envs "
+          f"unsharded), x64={cast(Any, jax.config).jax_enable_x64}")
+    runs: dict[Any, Callable[[], int]] = {}
+    for env_id in ids:
+        runs[(env_id, "jax")] = single_stepper(env_id, "jax")
+        runs[(env_id, "numpy")] = single_stepper(env_id, "numpy")
+        for n in sizes:
+            runs[(env_id, n)] = vector_stepper(env_id, n)[0]
+        print(f"  built {env_id}", flush=True)
+    rate = interleaved_median_rates(runs, repeats, min_time)
+    big = max(sizes)
+    ratio = REFERENCE_ID in ids
+    rows = []
+    for env_id in ids:
+        task = cast(Any, gym.make(env_id).unwrapped).task
+        p = task.default_params()
+        sub = getattr(p, "substeps", "?")
+        dt = getattr(p, "dt", getattr(task, "dt", "?"))
+        row = [env_id, f"{dt} s / {sub}", fmt_rate(rate[(env_id, "jax")]), fmt_rate(rate[(env_id, "numpy")])]
+        row += [fmt_rate(rate[(env_id, n)]) for n in sizes]
+        if ratio:
+            row.append(f"{rate[(REFERENCE_ID, big)] / rate[(env_id, big)]:.2f}x")
+        rows.append(row)
+    print_table(["env id", "dt / substeps", "single make (JAX)", "single make (numpy)"]
+                + [f"make_vec N={n}" for n in sizes] + ([f"{REFERENCE_ID} / id at N={big}"] if ratio else []), rows)
 
 
 def print_graph(ids: list[str], sizes: list[int]) -> None:

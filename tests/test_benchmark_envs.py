@@ -1,0 +1,42 @@
+"""The env-rate benchmark table (``python -m sixdof.benchmarks.envs``): interleaved rounds and the quad ratio."""
+
+from __future__ import annotations
+
+import pytest
+
+from sixdof.benchmarks.common import interleaved_median_rates
+
+
+def test_interleaved_rounds_time_every_run_once_per_round():
+    """Each round times every run once, in order (so a load change moves all of them alike), and the result is
+    the median of the rounds' rates."""
+    order: list[str] = []
+
+    def make(name: str, items: int):
+        def run() -> int:
+            order.append(name)
+            return items
+        return run
+
+    rates = interleaved_median_rates({"a": make("a", 10), "b": make("b", 1000)}, repeats=3, min_time=0.0)
+    assert order == ["a", "b"] * 3
+    assert rates["b"] > rates["a"] > 0
+
+
+def test_rate_table_has_the_quad_ratio_column(capsys):
+    from sixdof.benchmarks.envs import REFERENCE_ID, print_rate_table
+
+    print_rate_table([REFERENCE_ID, "AUVDepth-v0"], [2], repeats=1, min_time=0.01)
+    lines = capsys.readouterr().out.splitlines()
+    header = [c.strip() for c in lines[-4].split("|")[1:-1]]
+    assert header[-1] == f"{REFERENCE_ID} / id at N=2" and header[-2] == "make_vec N=2"
+    rows = {cells[0]: cells for cells in ([c.strip() for c in line.split("|")[1:-1]] for line in lines[-2:])}
+    assert rows[REFERENCE_ID][-1] == "1.00x"
+    quad, auv = (float(rows[i][-2].replace(",", "")) for i in (REFERENCE_ID, "AUVDepth-v0"))
+    assert rows["AUVDepth-v0"][-1].endswith("x")
+    assert float(rows["AUVDepth-v0"][-1][:-1]) == pytest.approx(quad / auv, abs=0.006)  # the rates print rounded
+    assert all(float(c.replace(",", "")) > 0 for c in rows["AUVDepth-v0"][2:-1])
+
+
+if __name__ == "__main__":  # pragma: no cover
+    pytest.main([__file__])
