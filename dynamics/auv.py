@@ -557,6 +557,8 @@ def _crossflow(nu_r: Array, params: AUVParams, crossflow_cd: Array) -> Array:
     xp = namespace(nu_r, params)
     n = int(params.n_strips)
     dx = params.length / n
+    if xp is not np:  # JAX: no reduction kernels (AUVDepth-v0 at N = 4096: 1.06x / 1.07x in two A/B runs)
+        return _crossflow_unrolled(xp, nu_r, params, crossflow_cd, n, dx)
     x = (xp.arange(n) + 0.5) * dx - 0.5 * params.length  # strip midpoints [m]
     v_loc = nu_r[1] + x * nu_r[5]  # v + x r
     w_loc = nu_r[2] - x * nu_r[4]  # w - x q
@@ -566,6 +568,25 @@ def _crossflow(nu_r: Array, params: AUVParams, crossflow_cd: Array) -> Array:
     fz = k * speed * w_loc
     zero = xp.zeros_like(nu_r[0])
     return stack(xp, [zero, xp.sum(fy), xp.sum(fz), zero, -xp.sum(x * fz), xp.sum(x * fy)])
+
+
+def _crossflow_unrolled(xp: Any, nu_r: Array, params: AUVParams, crossflow_cd: Array, n: int, dx: float) -> Array:
+    """:func:`_crossflow` for JAX with the strip sums written out (strip by strip, elementwise over a batch):
+    the same terms, no reduction kernels and no (batch, n_strips) intermediates."""
+    k = -0.5 * params.rho * crossflow_cd * params.diameter * dx
+    sy = sz = my = mz = None
+    for i in range(n):
+        x = (i + 0.5) * dx - 0.5 * params.length  # strip midpoint [m]
+        v_loc = nu_r[1] + x * nu_r[5]  # v + x r
+        w_loc = nu_r[2] - x * nu_r[4]  # w - x q
+        ks = k * _norm(v_loc, w_loc)
+        fy, fz = ks * v_loc, ks * w_loc
+        if sy is None:
+            sy, sz, my, mz = fy, fz, x * fz, x * fy
+        else:
+            sy, sz, my, mz = sy + fy, sz + fz, my + x * fz, mz + x * fy
+    zero = xp.zeros_like(nu_r[0])
+    return stack(xp, [zero, sy, sz, zero, -my, mz])
 
 
 def _hull_lift_drag(nu_r: Array, params: AUVParams, hull_cd0: Array, hull_cl_alpha: Array) -> Array:

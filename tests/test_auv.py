@@ -530,3 +530,20 @@ def test_non_spd_total_mass_matrix_rejected():
     M_A[1, 3] = M_A[3, 1] = 5.0  # symmetric but makes M indefinite
     with pytest.raises(ValueError, match="M_A|mass matrix"):
         dataclasses.replace(auv.remus100(), M_A=M_A)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_crossflow_strip_sums_agree_between_numpy_and_jax(seed):
+    """The JAX cross-flow drag writes the strip sums out strip by strip (no reduction kernels); numpy sums the
+    strip arrays. Both integrate the same strips: they agree to rounding, and the wrench resists the motion
+    (sway force against v, heave force against w)."""
+    p = auv.remus100()
+    nu_r = np.random.default_rng(seed).normal(0.0, [1.0, 0.3, 0.3, 0.2, 0.2, 0.2])
+    cd = float(p.crossflow_cd)
+    ref = auv._crossflow(nu_r, p, cd)
+    out = np.asarray(auv._crossflow(jnp.asarray(nu_r), p, jnp.asarray(cd)))
+    np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+    assert ref[0] == 0.0 and ref[3] == 0.0
+    still = np.array([0.0, nu_r[1], nu_r[2], 0.0, 0.0, 0.0])  # pure sway + heave: the drag opposes each
+    f = np.asarray(auv._crossflow(jnp.asarray(still), p, jnp.asarray(cd)))
+    assert f[1] * still[1] < 0 and f[2] * still[2] < 0
