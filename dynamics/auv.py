@@ -574,17 +574,16 @@ def _crossflow_unrolled(xp: Any, nu_r: Array, params: AUVParams, crossflow_cd: A
     """:func:`_crossflow` for JAX with the strip sums written out (strip by strip, elementwise over a batch):
     the same terms, no reduction kernels and no (batch, n_strips) intermediates."""
     k = -0.5 * params.rho * crossflow_cd * params.diameter * dx
-    sy = sz = my = mz = None
+    terms = []  # (fy, fz, x fz, x fy) of each strip
     for i in range(n):
         x = (i + 0.5) * dx - 0.5 * params.length  # strip midpoint [m]
         v_loc = nu_r[1] + x * nu_r[5]  # v + x r
         w_loc = nu_r[2] - x * nu_r[4]  # w - x q
         ks = k * _norm(v_loc, w_loc)
-        fy, fz = ks * v_loc, ks * w_loc
-        if sy is None:
-            sy, sz, my, mz = fy, fz, x * fz, x * fy
-        else:
-            sy, sz, my, mz = sy + fy, sz + fz, my + x * fz, mz + x * fy
+        terms.append((ks * v_loc, ks * w_loc, x * (ks * w_loc), x * (ks * v_loc)))
+    sy, sz, my, mz = terms[0]
+    for fy, fz, xfz, xfy in terms[1:]:
+        sy, sz, my, mz = sy + fy, sz + fz, my + xfz, mz + xfy
     zero = xp.zeros_like(nu_r[0])
     return stack(xp, [zero, sy, sz, zero, -my, mz])
 
