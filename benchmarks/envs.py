@@ -1,7 +1,7 @@
 """Env steps per second for every registered id: the single ``gymnasium.make`` env on JAX and on numpy (the SB3 path, with
 Gymnasium's default wrappers: TimeLimit, OrderEnforcing, PassiveEnvChecker) and the native JAX vector env
 from ``gymnasium.make_vec`` at N = 1, 64, 1024, 4096, all effects on (sensor noise, actuator lag, disturbances).
-All of them are built first and timed in interleaved rounds (medians), and the last column is the ratio
+All of them are built first and timed in 15 interleaved rounds of 0.15 s (medians), and the last column is the ratio
 QuadHover-v0 / id at the largest N (the issue's goal: the AUV and ROV ids within 2x of the quad).
 
 Run: ``python -m sixdof.benchmarks.envs [--quick] [--ids QuadHover-v0,...] [--sizes 1,64] [--graph | --graph-only]
@@ -397,7 +397,9 @@ def main(argv=None) -> None:
     if args.integration:
         compare_integration(args.ids.split(","), sizes, repeats=3 if args.quick else 5, min_time=min_time)
         return
-    print_rate_table(args.ids.split(","), sizes, repeats, min_time)
+    # many short rounds rather than a few long ones: the machine's load drifts over seconds, and finer
+    # interleaving spreads a drift over all rows (the same total time as 5 rounds of 0.5 s)
+    print_rate_table(args.ids.split(","), sizes, 1 if args.quick else 15, 0.1 if args.quick else 0.15)
     if args.compile:
         print_compile_table(args.ids.split(","))
     if args.graph:
