@@ -231,12 +231,13 @@ class _Core:
         uniform = jax.random.uniform(ku, (ru,))
         return key, self.reset_samples(params, normal, uniform)
 
-    def step_key(self, key: Any, state: ShellState, action: Any) -> tuple[Any, ShellState, Any]:
+    def step_key(self, key: Any, state: ShellState, action: Any,
+                 keep_on_divergence: bool = True) -> tuple[Any, ShellState, Any]:
         _, _, sn, su = self.sizes(state.params)
         key, kn, ku = jax.random.split(key, 3)
         normal = jax.random.normal(kn, (sn,))
         uniform = jax.random.uniform(ku, (su,))
-        new_state, out = self.step_samples(state, action, normal, uniform)
+        new_state, out = self.step_samples(state, action, normal, uniform, keep_on_divergence)
         return key, new_state, out
 
     # backend-agnostic, given the samples
@@ -249,13 +250,18 @@ class _Core:
         xp = namespace(obs, normal)
         return ShellState(task_state, obs, xp.zeros((), dtype=xp.int32), params)
 
-    def step_samples(self, state: ShellState, action: Any, normal: Any, uniform: Any) -> tuple[ShellState, dict]:
+    def step_samples(self, state: ShellState, action: Any, normal: Any, uniform: Any,
+                     keep_on_divergence: bool = True) -> tuple[ShellState, dict]:
+        """One step from the given samples. A step that diverges keeps the state before it (and its
+        observation); ``keep_on_divergence=False`` returns the diverged task state instead (the vector env
+        selects the kept states for the whole batch at once, only when a sub-env diverged: ``_keep_diverged``).
+        The observation, truth and info are the kept ones either way."""
         task = self.task
         xp = namespace(action, normal, state.obs)
         res = task.step(state.task, action, state.params, normal, uniform)
         finite = xp.all(xp.isfinite(res.obs)) & xp.isfinite(res.reward)
         diverged = task.diverged(res.state, state.params) | ~finite
-        task_state = _select(diverged, state.task, res.state)
+        task_state = _select(diverged, state.task, res.state) if keep_on_divergence else res.state
         obs = xp.where(diverged, state.obs, res.obs)
         reward = xp.where(diverged, self.divergence_reward, xp.where(finite, res.reward, 0.0))
         terminated = xp.logical_and(res.terminated, ~diverged)
@@ -266,7 +272,8 @@ class _Core:
             "terminated": terminated,
             "diverged": diverged,
             "info": info,
-            "truth": task.truth(task_state),
+            "truth": (task.truth(task_state) if keep_on_divergence
+                      else xp.where(diverged, task.truth(state.task), task.truth(res.state))),
         }
         return ShellState(task_state, obs, state.t + 1, state.params), out
 
@@ -863,13 +870,28 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         """One sub-env's step ``(key, state, action) -> (key, state, out)`` (vmapped by the caller), on the
         nominal ``params`` when the state carries none."""
         if not self._shared_params:
-            return self._core.step_key
+            return lambda key, state, action: self._core.step_key(key, state, action, keep_on_divergence=False)
 
         def step(key, state, action):
-            key, new_state, out = self._core.step_key(key, self._with_shared(state, params), action)
+            key, new_state, out = self._core.step_key(key, self._with_shared(state, params), action,
+                                                      keep_on_divergence=False)
             return key, self._strip_shared(new_state), out
 
         return step
+
+    @staticmethod
+    def _keep_diverged(diverged: Any, before: Any, after: Any) -> Any:
+        """The batched state after a step with the sub-envs that diverged kept at their state before it (what
+        the single env's step does per env), as one select over the batch, run only when a sub-env diverged
+        (a per-sub-env select in every step cost up to 8 % of the ROV step at N = 4096)."""
+        def select(mask: Any, ops: Any) -> Any:
+            return jax.tree_util.tree_map(
+                lambda x, y: jnp.where(jnp.reshape(mask, mask.shape + (1,) * (y.ndim - 1)), x, y), *ops)
+
+        # both branches are the same select (so the same dtypes and weak types); in the second the mask is a
+        # constant False, which XLA folds to ``after``
+        return jax.lax.cond(jnp.any(diverged), lambda ops: select(diverged, ops),
+                            lambda ops: select(jnp.zeros(diverged.shape, bool), ops), (before, after))
 
     @staticmethod
     def reset_capacity(num_envs: int) -> int:
@@ -891,6 +913,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         vector envs that differ only in ``max_episode_steps`` share one compiled step.
         """
         keys2, st2, out = jax.vmap(self._step_one(params))(keys, state, actions)
+        st2 = st2._replace(task=self._keep_diverged(out["diverged"], state.task, st2.task))
         truncated = out["diverged"] | (st2.t >= limit)
         terminated = out["terminated"]
         obs = out["obs"]

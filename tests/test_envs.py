@@ -148,3 +148,28 @@ def test_make_by_module_prefix_without_import():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert "(25,)" in out.stdout
+
+
+@pytest.mark.parametrize("env_id", ["QuadHover-v0", "ROVStationKeep-v0"])
+def test_vector_divergence_keeps_the_state_before_and_reports_it(env_id):
+    """A sub-env whose step diverges keeps its state from before that step (as the single env does), with a
+    finite observation and truth, and is truncated and reset at the next step; the vector env selects the kept
+    states for the batch only when some sub-env diverged (``SixDofVectorEnv._keep_diverged``)."""
+    venv = gym.make_vec(env_id, num_envs=3, **DIVERGE[env_id])
+    venv.reset(seed=1)
+    zero = np.zeros(venv.action_space.shape, dtype=np.float32)
+    seen = False
+    for _ in range(venv.unwrapped.max_episode_steps or 500):
+        x_before = np.asarray(venv.unwrapped.state.task.x)
+        obs, r, term, trunc, info = venv.step(zero)
+        assert np.all(np.isfinite(obs)) and np.all(np.isfinite(r)) and np.all(np.isfinite(info["state"]))
+        x_after = np.asarray(venv.unwrapped.state.task.x)
+        d = info["diverged"]
+        if d.any():
+            seen = True
+            assert np.all(trunc[d]) and not np.any(term[d])
+            np.testing.assert_array_equal(x_after[d], x_before[d])
+            assert np.all(np.isfinite(x_after))
+            break
+    assert seen, "no sub-env diverged"
+    venv.close()
