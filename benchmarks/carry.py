@@ -24,7 +24,7 @@ import jax
 import numpy as np
 
 import sixdof  # noqa: F401
-from sixdof.benchmarks.common import fmt_rate, median_rate, print_table
+from sixdof.benchmarks.common import fmt_rate, interleaved_median_rates, print_table
 from sixdof.envs import shell
 
 
@@ -58,11 +58,7 @@ def compare_carry(ids: list[str], sizes: list[int], repeats: int = 5, min_time: 
             flip = 10**9 if n > shell.SixDofVectorEnv.PACK_STATE_MAX_ENVS else 0
             runs = {"default": carry_stepper(env_id, n), "per-env params": carry_stepper(env_id, n, _shared_params=False),
                     "packing flipped": carry_stepper(env_id, n, PACK_STATE_MAX_ENVS=flip)}
-            rates: dict[str, list[float]] = {k: [] for k in runs}
-            for _ in range(repeats):
-                for k, run in runs.items():
-                    rates[k].append(median_rate(run, 1, min_time))
-            med = {k: float(np.median(v)) for k, v in rates.items()}
+            med = interleaved_median_rates(runs, repeats, min_time)
             packed = "packed" if n <= shell.SixDofVectorEnv.PACK_STATE_MAX_ENVS else "pytree"
             rows.append([env_id, str(n), f"{fmt_rate(med['default'])} ({packed})",
                          f"{fmt_rate(med['per-env params'])} ({med['per-env params'] / med['default']:.2f}x)",

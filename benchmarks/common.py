@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import statistics
 import time
-from typing import Callable, Hashable, Mapping
+from typing import Callable, Hashable, Mapping, TypeVar
+
+K = TypeVar("K", bound=Hashable)
 
 
 def median_rate(run: Callable[[], int], repeats: int = 5, min_time: float = 0.2) -> float:
@@ -25,12 +27,12 @@ def median_rate(run: Callable[[], int], repeats: int = 5, min_time: float = 0.2)
     return statistics.median(rates)
 
 
-def interleaved_median_rates(runs: Mapping[Hashable, Callable[[], int]], repeats: int = 5,
-                             min_time: float = 0.2) -> dict[Hashable, float]:
+def interleaved_median_rates(runs: Mapping[K, Callable[[], int]], repeats: int = 5,
+                             min_time: float = 0.2) -> dict[K, float]:
     """Median items/second of every ``run`` in ``runs``, measured in ``repeats`` interleaved rounds (each round
     times every run once, for at least ``min_time`` s), so that a change of the machine's load during the
     benchmark moves all of them alike and their ratios stay comparable."""
-    rates: dict[Hashable, list[float]] = {k: [] for k in runs}
+    rates: dict[K, list[float]] = {k: [] for k in runs}
     for _ in range(repeats):
         for k, run in runs.items():
             rates[k].append(median_rate(run, 1, min_time))

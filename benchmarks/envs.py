@@ -106,14 +106,10 @@ def compare_integration(ids: list[str], sizes: list[int], repeats: int, min_time
         row_new, row_old, row_ratio = [env_id, f"stages, {new_sub}"], ["", f"end, {old['substeps']}"], ["", "ratio"]
         for _, make in cols:
             runs = {"new": make({}), "old": make(old)}
-            rates: dict[str, list[float]] = {"new": [], "old": []}
-            for _ in range(repeats):
-                for k in ("new", "old"):
-                    rates[k].append(median_rate(runs[k][0], 1, min_time))
+            med = interleaved_median_rates({k: r[0] for k, r in runs.items()}, repeats, min_time)
             for r in runs.values():
                 if r[1] is not None:
                     r[1].close()
-            med = {k: float(np.median(v)) for k, v in rates.items()}
             row_new.append(fmt_rate(med["new"]))
             row_old.append(fmt_rate(med["old"]))
             row_ratio.append(f"{med['new'] / med['old']:.2f}x")
@@ -417,13 +413,17 @@ def print_rate_table(ids: list[str], sizes: list[int], repeats: int, min_time: f
           f"jax {jax.__version__} on {jax.default_backend()} ({len(jax.local_devices())} device(s); vector envs "
           f"unsharded), x64={cast(Any, jax.config).jax_enable_x64}")
     runs: dict[Any, Callable[[], int]] = {}
+    venvs = []
     for env_id in ids:
         runs[(env_id, "jax")] = single_stepper(env_id, "jax")
         runs[(env_id, "numpy")] = single_stepper(env_id, "numpy")
         for n in sizes:
-            runs[(env_id, n)] = vector_stepper(env_id, n)[0]
+            runs[(env_id, n)], venv = vector_stepper(env_id, n)
+            venvs.append(venv)
         print(f"  built {env_id}", flush=True)
     rate = interleaved_median_rates(runs, repeats, min_time)
+    for venv in venvs:
+        venv.close()
     big = max(sizes)
     ratio = REFERENCE_ID in ids
     rows = []

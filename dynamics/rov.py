@@ -377,18 +377,15 @@ def command_to_thrust(command: Array, params: ROVParams, exponent: float = 1.0) 
     return xp.where(c >= 0, xp.asarray(params.thrust_max) * mag, xp.asarray(params.thrust_min) * mag)
 
 
-# a x b by components (rotations.cross). Not ``a[[1, 2, 0]] * b[[2, 0, 1]] - ...``: under JAX that indexing is a
-# gather, which XLA does not fuse; the vmapped ROV step at N = 4096 ran 2.9x slower with it (the same values)
-_cross = cross
-
-
 def _derivative_consts(x: Array, tau: Array, c: ROVConstants, v_c: Array, a_c: Array) -> Array:
     """State derivative for the body wrench ``tau`` [N, N m] (thrust already allocated) and the total NED
     current v_c [m/s], a_c [m/s^2]: Fossen 2021 eq. 10.1 with 3.63, 6.43, 4.6 and 10.11, the same terms as
     :func:`sixdof.dynamics.marine.marine_derivative`, written with vector operations and M^-1 precomputed.
 
     Rotations use R(q) v = v + 2 w (e x v) + 2 e x (e x v) for q = [w, e]; C(nu) nu of Fossen's Theorem 3.2
-    is [nu_2 x a; nu_1 x a + nu_2 x b] with [a; b] = M nu.
+    is [nu_2 x a; nu_1 x a + nu_2 x b] with [a; b] = M nu. The cross products are ``rotations.cross`` (by
+    components), not index-array products ``a[[1, 2, 0]] * b[[2, 0, 1]] - ...``: under JAX those are gathers,
+    which XLA does not fuse (the vmapped ROV step at N = 4096 ran 2.9x slower with them, the same values).
     """
     xp = namespace(x, tau)
     w, e = x[3], x[4:7]
@@ -396,28 +393,28 @@ def _derivative_consts(x: Array, tau: Array, c: ROVConstants, v_c: Array, a_c: A
     nu1, nu2 = nu[0:3], nu[3:6]
 
     def rot(u: Array) -> Array:  # R(q) u (body -> NED)
-        t = _cross(e, u)
-        return u + 2.0 * (w * t + _cross(e, t))
+        t = cross(e, u)
+        return u + 2.0 * (w * t + cross(e, t))
 
     def rot_t(u: Array) -> Array:  # R(q)^T u (NED -> body)
-        t = _cross(e, u)
-        return u + 2.0 * (_cross(e, t) - w * t)
+        t = cross(e, u)
+        return u + 2.0 * (cross(e, t) - w * t)
 
     v_cb = rot_t(v_c)
-    v_cb_dot = rot_t(a_c) - _cross(nu2, v_cb)
+    v_cb_dot = rot_t(a_c) - cross(nu2, v_cb)
     nu_r1 = nu1 - v_cb
     nu_r = xp.concatenate([nu_r1, nu2])
     ab = marine.matvec(c.M_RB, nu)
-    c_rb = xp.concatenate([_cross(nu2, ab[0:3]), _cross(nu1, ab[0:3]) + _cross(nu2, ab[3:6])])
+    c_rb = xp.concatenate([cross(nu2, ab[0:3]), cross(nu1, ab[0:3]) + cross(nu2, ab[3:6])])
     ab = marine.matvec(c.M_A, nu_r)
-    c_a = xp.concatenate([_cross(nu2, ab[0:3]), _cross(nu_r1, ab[0:3]) + _cross(nu2, ab[3:6])])
+    c_a = xp.concatenate([cross(nu2, ab[0:3]), cross(nu_r1, ab[0:3]) + cross(nu2, ab[3:6])])
     damping = (c.d_lin + c.d_quad * xp.abs(nu_r)) * nu_r
     down = rot_t(xp.asarray([0.0, 0.0, 1.0], dtype=x.dtype))
-    g_eta = -xp.concatenate([(c.W - c.B) * down, _cross(c.r_g, c.W * down) - _cross(c.r_b, c.B * down)])
+    g_eta = -xp.concatenate([(c.W - c.B) * down, cross(c.r_g, c.W * down) - cross(c.r_b, c.B * down)])
     cur = marine.matvec(c.M_A[:, 0:3], v_cb_dot)  # M_A nu_c_dot (angular part of nu_c is zero)
     nu_dot = marine.matvec(c.M_inv, tau - c_rb - c_a - damping - g_eta + cur)
     e_nu2 = e @ nu2 if xp is np else e[0] * nu2[0] + e[1] * nu2[1] + e[2] * nu2[2]  # JAX: no reduction (1.03x)
-    q_dot = 0.5 * xp.concatenate([-e_nu2[None], w * nu2 + _cross(e, nu2)])
+    q_dot = 0.5 * xp.concatenate([-e_nu2[None], w * nu2 + cross(e, nu2)])
     return xp.concatenate([rot(nu1), q_dot, nu_dot])
 
 

@@ -847,6 +847,12 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         branch = jnp.where(count == 0, 0, jnp.where(count <= m, 1, 2))
         return jax.lax.switch(branch, (none, some, full), (keys_dst, state_dst))
 
+    def _shared_constants(self, params: Any) -> dict[str, Any]:
+        """``{constants_field: task.constants(params)}`` for a task that caches parameter-derived terms in its
+        state (see the Task protocol), else ``{}``."""
+        field = getattr(self.task, "constants_field", None)
+        return {field: self.task.constants(params, jnp)} if field else {}
+
     def _strip_shared(self, state: ShellState) -> ShellState:
         """The carried form of a sub-env's state without randomisation: no params, no parameter-derived
         constants (the task's ``constants_field``); :meth:`_with_shared` restores them."""
@@ -857,9 +863,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
     def _with_shared(self, state: ShellState, params: Any) -> ShellState:
         """``state`` as the task sees it: the nominal ``params`` and the constants rebuilt from them (once per
         call, unbatched under vmap: the same values the reset computed)."""
-        field = getattr(self.task, "constants_field", None)
-        task_state = state.task._replace(**{field: self.task.constants(params, jnp)}) if field else state.task
-        return state._replace(task=task_state, params=params)
+        return state._replace(task=state.task._replace(**self._shared_constants(params)), params=params)
 
     def _reset_one(self, key: Any, params: Any) -> tuple[Any, ShellState]:
         """One sub-env's reset (vmapped by the callers); without randomisation the state carries no params."""
@@ -1041,13 +1045,9 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         if st is None or not self._shared_params:
             return st
         n = self.num_envs
-        broadcast = lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x))
-        task_state = st.task
-        field = getattr(self.task, "constants_field", None)
-        if field:
-            consts = self.task.constants(self._params_dev, jnp)
-            task_state = task_state._replace(**{field: jax.tree_util.tree_map(broadcast, consts)})
-        return st._replace(task=task_state, params=jax.tree_util.tree_map(broadcast, self._params_dev))
+        full = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)),
+                                      (self._shared_constants(self._params_dev), self._params_dev))
+        return st._replace(task=st.task._replace(**full[0]), params=full[1])
 
     @property
     def carry(self) -> VectorCarry:
