@@ -522,8 +522,10 @@ def test_component_derivative_equals_the_matrix_equations(backend):
 def test_cross_numpy_fast_path_is_bit_identical_and_keeps_other_dtypes():
     """rotations.cross on float64 numpy 3-vectors runs on Python floats: the same products and differences as
     the component formula (bit-identical), against np.cross to rounding; float32 and JAX keep their dtype."""
+    from sixdof.dynamics import rov
     from sixdof.dynamics.rotations import cross
-    from sixdof.dynamics.rov import _cross
+
+    assert rov.cross is cross  # the ROV derivative's cross products are this function
 
     rng = np.random.default_rng(0)
     for _ in range(2000):
@@ -532,7 +534,6 @@ def test_cross_numpy_fast_path_is_bit_identical_and_keeps_other_dtypes():
         got = cross(a, b)
         assert got.dtype == np.float64 and got.shape == (3,)
         np.testing.assert_array_equal(got, formula)
-        np.testing.assert_array_equal(_cross(a, b), formula)
         np.testing.assert_allclose(got, np.cross(a, b), rtol=1e-12, atol=1e-12)
     a32 = np.ones(3, np.float32)
     assert cross(a32, np.array([1.0, 2.0, 3.0], np.float32)).dtype == np.float32
