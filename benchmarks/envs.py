@@ -5,9 +5,10 @@ All of them are built first and timed in 15 interleaved rounds of 0.15 s (median
 QuadHover-v0 / id at the largest N (the issue's goal: the AUV and ROV ids within 2x of the quad).
 
 Run: ``python -m sixdof.benchmarks.envs [--quick] [--ids QuadHover-v0,...] [--sizes 1,64] [--graph | --graph-only]
-[--compile] [--cpu-devices 2] [--integration] [--carry]``. ``--integration`` times each id with its default
-integration and with ``sixdof.envs.registration.earlier_integration(id)`` side by side; ``--carry`` times the
-vector env's default carry against its alternatives (``benchmarks/carry.py``).
+[--compile] [--cpu-devices 2] [--integration] [--noise] [--carry]``. ``--integration`` times each id with its
+default integration and with ``sixdof.envs.registration.earlier_integration(id)`` side by side; ``--noise`` with
+the default counter noise stream and with ``noise_stream="split"`` (:mod:`sixdof.envs.noise`); ``--carry`` times
+the vector env's default carry against its alternatives (``benchmarks/carry.py``).
 
 ``--compare crazyflow`` instead compares QuadHover-v0 with crazyflow 0.4.0's DroneReachPos-v0 (installed by the
 benchmark into ``benchmarks/.crazyflow-venv``, its own venv: crazyflow needs another JAX; run as a subprocess,
@@ -93,17 +94,37 @@ def compare_integration(ids: list[str], sizes: list[int], repeats: int, min_time
     actuator hold and the earlier substep counts): both envs built first, then timed in interleaved rounds."""
     from sixdof.envs.registration import earlier_integration
 
-    print(f"# env steps/s, default integration vs the earlier one (interleaved, median of {repeats} rounds); "
+    def labels(env_id: str) -> tuple[str, str]:
+        new_sub = cast(Any, gym.make(env_id).unwrapped).task.default_params().substeps
+        return f"stages, {new_sub}", f"end, {earlier_integration(env_id)['substeps']}"
+
+    compare_options(ids, sizes, repeats, min_time, "integration", "sampling, substeps", earlier_integration, labels,
+                    numpy=True)
+
+
+def compare_noise(ids: list[str], sizes: list[int], repeats: int, min_time: float) -> None:
+    """Steps/s of each id's JAX envs with the default counter noise stream and with ``noise_stream="split"``
+    (:mod:`sixdof.envs.noise`), interleaved."""
+    compare_options(ids, sizes, repeats, min_time, "noise stream", "noise stream",
+                    lambda env_id: {"noise_stream": "split"}, lambda env_id: ("counter", "split"), numpy=False)
+
+
+def compare_options(ids: list[str], sizes: list[int], repeats: int, min_time: float, what: str, column: str,
+                    old_kwargs: Callable[[str], dict], labels: Callable[[str], tuple[str, str]], numpy: bool) -> None:
+    """Steps/s of each id's envs built with their defaults ("new") and with ``old_kwargs(id)`` ("old"), per
+    column (single envs, the vector env at each N): both built first, then timed in interleaved rounds."""
+    print(f"# env steps/s, default {what} vs the earlier one (interleaved, median of {repeats} rounds); "
           f"{os.cpu_count()} CPUs, jax {jax.__version__} on {jax.default_backend()}, "
           f"x64={cast(Any, jax.config).jax_enable_x64}")
     rows = []
+    cols: list[tuple[str, Callable[[dict], tuple[Callable[[], int], Any]]]] = []
     for env_id in ids:
-        old = earlier_integration(env_id)
-        new_sub = cast(Any, gym.make(env_id).unwrapped).task.default_params().substeps
-        cols = [("single (numpy)", lambda kw: (single_stepper(env_id, "numpy", **kw), None)),
-                ("single (JAX)", lambda kw: (single_stepper(env_id, "jax", **kw), None))]
+        old = old_kwargs(env_id)
+        cols = [("single (numpy)", lambda kw: (single_stepper(env_id, "numpy", **kw), None))] if numpy else []
+        cols += [("single (JAX)", lambda kw: (single_stepper(env_id, "jax", **kw), None))]
         cols += [(f"make_vec N={n}", partial(lambda n, kw: vector_stepper(env_id, n, **kw), n)) for n in sizes]
-        row_new, row_old, row_ratio = [env_id, f"stages, {new_sub}"], ["", f"end, {old['substeps']}"], ["", "ratio"]
+        new_label, old_label = labels(env_id)
+        row_new, row_old, row_ratio = [env_id, new_label], ["", old_label], ["", "ratio"]
         for _, make in cols:
             runs = {"new": make({}), "old": make(old)}
             med = interleaved_median_rates({k: r[0] for k, r in runs.items()}, repeats, min_time)
@@ -115,7 +136,7 @@ def compare_integration(ids: list[str], sizes: list[int], repeats: int, min_time
             row_ratio.append(f"{med['new'] / med['old']:.2f}x")
         rows += [row_new, row_old, row_ratio]
         print(f"  done {env_id}", flush=True)
-    print_table(["env id", "sampling, substeps"] + [c[0] for c in cols], rows)
+    print_table(["env id", column] + [c[0] for c in cols], rows)
 
 
 def graph_rows(env_id: str, sizes: list[int]) -> list[list[str]]:
@@ -359,6 +380,8 @@ def main(argv=None) -> None:
     ap.add_argument("--compile-only", action="store_true", help="print only the compile-time table (no step rates)")
     ap.add_argument("--integration", action="store_true",
                     help="compare each id's default integration with earlier_integration(id) (steps/s, interleaved)")
+    ap.add_argument("--noise", action="store_true",
+                    help="compare each id's default counter noise stream with noise_stream='split' (steps/s, interleaved)")
     ap.add_argument("--carry", action="store_true",
                     help="compare the vector env's carry layouts (benchmarks/carry.py; default --sizes 64,4096)")
     ap.add_argument("--cpu-devices", type=int, default=1,
@@ -392,6 +415,9 @@ def main(argv=None) -> None:
         return
     if args.integration:
         compare_integration(args.ids.split(","), sizes, repeats=3 if args.quick else 5, min_time=min_time)
+        return
+    if args.noise:  # many short rounds, as the main table
+        compare_noise(args.ids.split(","), sizes, repeats=3 if args.quick else 15, min_time=0.1 if args.quick else 0.15)
         return
     # many short rounds rather than a few long ones: the machine's load drifts over seconds, and finer
     # interleaving spreads a drift over all rows (the same total time as 5 rounds of 0.5 s)

@@ -72,7 +72,7 @@ from sixdof.dynamics.sensors.position import (
 from sixdof.envs.common import Samples, check_vehicle_name, wrap_angle
 from sixdof.envs.core import NoiseSizes, StepResult
 from sixdof.envs.marine_current import episode_current_reset, episode_current_step
-from sixdof.envs.shell import SixDofEnv, SixDofVectorEnv
+from sixdof.envs.shell import SixDofEnv, SixDofVectorEnv, env_initializers
 
 Array = Any
 
@@ -822,21 +822,14 @@ _ARGS = """
             "current_speed_max", "current.speed_sigma", "current.beta_sigma", "target_depth_range".
         backend: "auto" (JAX if installed, else numpy), "jax" or "numpy"; render_mode: "rgb_array" or "human";
         divergence_reward (-10).
+        noise_stream (JAX backend): "counter" (default) or "split", the JAX noise stream
+            (:mod:`sixdof.envs.noise`; "split", the stream before, hashes about twice per draw); the numpy
+            backend draws from ``np_random``.
 """
 
 
 def _make(mode: str):
-    def init(self, params=None, randomize=None, backend="auto", render_mode=None, divergence_reward=-10.0, **kwargs):
-        SixDofEnv.__init__(self, AUVTask(mode=mode, **kwargs), params=params, randomize=randomize, backend=backend,
-                           render_mode=render_mode, divergence_reward=divergence_reward)
-
-    def vinit(self, num_envs=1, params=None, randomize=None, max_episode_steps=None, autoreset_mode=None,
-              render_mode=None, divergence_reward=-10.0, backend="jax", num_shards=None, **kwargs):
-        SixDofVectorEnv.__init__(self, AUVTask(mode=mode, **kwargs), num_envs, params=params, randomize=randomize,
-                                 max_episode_steps=max_episode_steps, autoreset_mode=autoreset_mode,
-                                 render_mode=render_mode, divergence_reward=divergence_reward, backend=backend, num_shards=num_shards)
-
-    return init, vinit
+    return env_initializers(lambda **kw: AUVTask(mode=mode, **kw))
 
 
 class AUVDepthEnv(SixDofEnv):
@@ -862,7 +855,8 @@ class AUVDepthEnv(SixDofEnv):
     Version History:
         v0: initial release (sixdof 0.1.0); 600 steps (60 s) per episode. Before the release: the actuator
             lags and the current feed the RK4 stages at their times and substeps 5 -> 1 (``actuator_sampling="end",
-            substeps=5`` gives the earlier trajectories).
+            substeps=5`` gives the earlier trajectories); the JAX noise comes from the counter stream
+            (``noise_stream="split"`` gives the earlier draws).
     """
     __init__ = _make("depth")[0]
 
@@ -896,7 +890,8 @@ class AUVHeadingEnv(SixDofEnv):
     Version History:
         v0: initial release (sixdof 0.1.0); 600 steps (60 s) per episode. Before the release: the actuator
             lags and the current feed the RK4 stages at their times and substeps 5 -> 1 (``actuator_sampling="end",
-            substeps=5`` gives the earlier trajectories).
+            substeps=5`` gives the earlier trajectories); the JAX noise comes from the counter stream
+            (``noise_stream="split"`` gives the earlier draws).
     """
     __init__ = _make("heading")[0]
 
@@ -932,7 +927,8 @@ class AUVWaypointEnv(SixDofEnv):
     Version History:
         v0: initial release (sixdof 0.1.0); 1500 steps (150 s) per episode. Before the release: the actuator
             lags and the current feed the RK4 stages at their times and substeps 5 -> 1 (``actuator_sampling="end",
-            substeps=5`` gives the earlier trajectories).
+            substeps=5`` gives the earlier trajectories); the JAX noise comes from the counter stream
+            (``noise_stream="split"`` gives the earlier draws).
     """
     __init__ = _make("waypoint")[0]
 

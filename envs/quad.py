@@ -42,7 +42,7 @@ from sixdof.dynamics.sensors.position import (
 )
 from sixdof.envs.common import Samples, repeat, tracking_reward
 from sixdof.envs.core import NoiseSizes, StepResult
-from sixdof.envs.shell import SixDofEnv, SixDofVectorEnv
+from sixdof.envs.shell import SixDofEnv, SixDofVectorEnv, env_initializers
 
 __all__ = [
     "QuadTaskParams",
@@ -426,7 +426,10 @@ _COMMON_ARGS = """
             "vehicle.effects.thrust_factor": 0.1, ...} (dotted parameter path -> relative half-range; each reset
             draws U(1-r, 1+r) factors, seeded).
         backend: "auto" (JAX if installed, else numpy), "jax" or "numpy".
-        render_mode: "rgb_array" or "human".
+        render_mode: "rgb_array" or "human"; divergence_reward (-10): the reward of a diverged step.
+        noise_stream (JAX backend): "counter" (default) or "split", the JAX noise stream
+            (:mod:`sixdof.envs.noise`; "split", the stream before, hashes about twice per draw); the numpy
+            backend draws from ``np_random``.
 """
 
 _COMMON_SPACES = """
@@ -470,17 +473,7 @@ _COMMON_SPACES = """
 
 
 def _make(mode: str):
-    def init(self, params=None, randomize=None, backend="auto", render_mode=None, **kwargs):
-        SixDofEnv.__init__(self, QuadTask(mode=mode, **kwargs), params=params, randomize=randomize,
-                           backend=backend, render_mode=render_mode)
-
-    def vinit(self, num_envs=1, params=None, randomize=None, max_episode_steps=None, autoreset_mode=None,
-              render_mode=None, backend="jax", num_shards=None, **kwargs):
-        SixDofVectorEnv.__init__(self, QuadTask(mode=mode, **kwargs), num_envs, params=params, randomize=randomize,
-                                 max_episode_steps=max_episode_steps, autoreset_mode=autoreset_mode,
-                                 render_mode=render_mode, backend=backend, num_shards=num_shards)
-
-    return init, vinit
+    return env_initializers(lambda **kw: QuadTask(mode=mode, **kw))
 
 
 class QuadHoverEnv(SixDofEnv):
@@ -497,7 +490,8 @@ class QuadHoverEnv(SixDofEnv):
     Version History:
         v0: initial release (sixdof 0.1.0); 500 steps (5 s) per episode. Before the release: the motor lag
             feeds the RK4 stages at their times and substeps 2 -> 1 (``actuator_sampling="end", substeps=2``
-            gives the earlier trajectories).
+            gives the earlier trajectories); the JAX noise comes from the counter stream
+            (``noise_stream="split"`` gives the earlier draws).
     """
     __init__ = _make("hover")[0]
 
@@ -520,7 +514,8 @@ class QuadWaypointEnv(SixDofEnv):
     Version History:
         v0: initial release (sixdof 0.1.0); 1500 steps (15 s) per episode. Before the release: the motor
             lag feeds the RK4 stages at their times and substeps 2 -> 1 (``actuator_sampling="end",
-            substeps=2`` gives the earlier trajectories).
+            substeps=2`` gives the earlier trajectories); the JAX noise comes from the counter stream
+            (``noise_stream="split"`` gives the earlier draws).
     """
     __init__ = _make("waypoint")[0]
 
@@ -543,7 +538,8 @@ class QuadTrackEnv(SixDofEnv):
     Version History:
         v0: initial release (sixdof 0.1.0); 1000 steps (10 s) per episode. Before the release: the motor
             lag feeds the RK4 stages at their times and substeps 2 -> 1 (``actuator_sampling="end",
-            substeps=2`` gives the earlier trajectories).
+            substeps=2`` gives the earlier trajectories); the JAX noise comes from the counter stream
+            (``noise_stream="split"`` gives the earlier draws).
     """
     __init__ = _make("track")[0]
 

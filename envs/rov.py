@@ -90,7 +90,7 @@ from sixdof.dynamics.sensors.position import (
 from sixdof.envs.common import Samples, check_vehicle_name, tracking_reward, wrap_angle
 from sixdof.envs.core import NoiseSizes, StepResult
 from sixdof.envs.marine_current import episode_current_reset, episode_current_step
-from sixdof.envs.shell import SixDofEnv, SixDofVectorEnv
+from sixdof.envs.shell import SixDofEnv, SixDofVectorEnv, env_initializers
 
 Array = Any
 
@@ -544,17 +544,7 @@ class ROVTask:
 
 
 def _make():
-    def init(self, params=None, randomize=None, backend="auto", render_mode=None, divergence_reward=-10.0, **kwargs):
-        SixDofEnv.__init__(self, ROVTask(**kwargs), params=params, randomize=randomize, backend=backend,
-                           render_mode=render_mode, divergence_reward=divergence_reward)
-
-    def vinit(self, num_envs=1, params=None, randomize=None, max_episode_steps=None, autoreset_mode=None,
-              render_mode=None, divergence_reward=-10.0, backend="jax", num_shards=None, **kwargs):
-        SixDofVectorEnv.__init__(self, ROVTask(**kwargs), num_envs, params=params, randomize=randomize,
-                                 max_episode_steps=max_episode_steps, autoreset_mode=autoreset_mode,
-                                 render_mode=render_mode, divergence_reward=divergence_reward, backend=backend, num_shards=num_shards)
-
-    return init, vinit
+    return env_initializers(lambda **kw: ROVTask(**kw))
 
 
 class ROVStationKeepEnv(SixDofEnv):
@@ -675,11 +665,15 @@ class ROVStationKeepEnv(SixDofEnv):
             geometry, so randomised thrusters act as model error.
         backend: "auto" (JAX if installed, else numpy), "jax" or "numpy"; render_mode: "rgb_array" or "human";
         divergence_reward (-10).
+        noise_stream (JAX backend): "counter" (default) or "split", the JAX noise stream
+            (:mod:`sixdof.envs.noise`; "split", the stream before, hashes about twice per draw); the numpy
+            backend draws from ``np_random``.
 
     Version History:
         v0: initial release (sixdof 0.1.0); 1000 steps (100 s) per episode. Before the release: the
             thruster lag feeds the RK4 stages at their times and substeps 5 -> 3 (``actuator_sampling="end",
-            substeps=5`` gives the earlier trajectories).
+            substeps=5`` gives the earlier trajectories); the JAX noise comes from the counter stream
+            (``noise_stream="split"`` gives the earlier draws).
     """
 
     __init__ = _make()[0]

@@ -1,10 +1,11 @@
 """Gymnasium shells around a functional :class:`~sixdof.envs.core.Task`: one env and a native vector env.
 
 Both shells run the same pure functions. The JAX backend jits them (and vmaps them for the vector env);
-the numpy backend calls them directly. Per env the random stream is a JAX key chain started from the
-seed (``PRNGKey(seed)``; sub-env ``i`` of a vector env reset with ``seed`` uses ``seed + i``, as Gymnasium
-does), so a single env reset with ``seed + i`` reproduces sub-env ``i`` exactly. The numpy backend draws
-from ``self.np_random`` instead.
+the numpy backend calls them directly. Per env the JAX noise comes from a key started from the seed
+(``PRNGKey(seed)``; sub-env ``i`` of a vector env reset with ``seed`` uses ``seed + i``, as Gymnasium does) and
+the ``noise_stream`` (:mod:`sixdof.envs.noise`: "counter", the default, hashes the episode key with the step
+count; "split" splits the key every step), so a single env reset with ``seed + i`` reproduces sub-env ``i``
+exactly. The numpy backend draws from ``self.np_random`` instead.
 
 Divergence: after every step the task's :meth:`~sixdof.envs.core.Task.diverged` check runs (plus a
 finiteness check of the state, observation and reward). A diverged step keeps the last valid state and
@@ -42,6 +43,7 @@ from gymnasium import spaces
 
 from sixdof.dynamics.backend import HAS_JAX, namespace
 from sixdof.dynamics.effects import get_path, set_path
+from sixdof.envs.noise import check_noise_stream, reset_draws, step_draws
 from sixdof.envs.sharding import batch_mesh, batch_sharding, resolve_shards, shard_batched
 
 if HAS_JAX:
@@ -50,7 +52,7 @@ if HAS_JAX:
 
     from sixdof.envs.packing import TreePacker
 
-__all__ = ["ShellState", "SixDofEnv", "SixDofVectorEnv", "randomize_params", "check_action", "get_param", "set_param",
+__all__ = ["ShellState", "SixDofEnv", "SixDofVectorEnv", "env_initializers", "randomize_params", "check_action", "get_param", "set_param",
            "enable_compile_cache", "compile_cache_dir", "make_rollout", "Rollout", "VectorCarry", "BOOL_INFO_KEYS"]
 
 
@@ -213,30 +215,28 @@ def _clean_info(xp: Any, diverged: Any, v: Any) -> Any:
 class _Core:
     """Builds the pure reset/step functions of a task for one backend."""
 
-    def __init__(self, task: Any, randomize: Mapping[str, float], divergence_reward: float):
+    def __init__(self, task: Any, randomize: Mapping[str, float], divergence_reward: float,
+                 noise_stream: str = "counter"):
         self.task = task
         self.randomize = dict(randomize)
         self.divergence_reward = float(divergence_reward)
+        self.noise_stream = check_noise_stream(noise_stream)
 
     def sizes(self, params: Any) -> tuple[int, int, int, int]:
         rn, ru = self.task.reset_noise(params)
         sn, su = self.task.step_noise(params)
         return rn, ru + _uniform_count(params, self.randomize), sn, su
 
-    # noise from a JAX key
+    # noise from a JAX key (sixdof.envs.noise: the counter stream or the split stream)
     def reset_key(self, key: Any, params: Any) -> tuple[Any, ShellState]:
         rn, ru, _, _ = self.sizes(params)
-        key, kn, ku = jax.random.split(key, 3)
-        normal = jax.random.normal(kn, (rn,))
-        uniform = jax.random.uniform(ku, (ru,))
+        key, normal, uniform = reset_draws(self.noise_stream, key, rn, ru)
         return key, self.reset_samples(params, normal, uniform)
 
     def step_key(self, key: Any, state: ShellState, action: Any,
                  keep_on_divergence: bool = True) -> tuple[Any, ShellState, Any]:
         _, _, sn, su = self.sizes(state.params)
-        key, kn, ku = jax.random.split(key, 3)
-        normal = jax.random.normal(kn, (sn,))
-        uniform = jax.random.uniform(ku, (su,))
+        key, normal, uniform = step_draws(self.noise_stream, key, state.t, sn, su)
         new_state, out = self.step_samples(state, action, normal, uniform, keep_on_divergence)
         return key, new_state, out
 
@@ -291,7 +291,7 @@ def _cache_key(task: Any, core: "_Core") -> tuple | None:
         return None
     try:
         key = (type(task).__module__, type(task).__qualname__, repr(sorted(config.items())),
-               repr(sorted(core.randomize.items())), core.divergence_reward)
+               repr(sorted(core.randomize.items())), core.divergence_reward, core.noise_stream)
         hash(key)
     except TypeError:
         return None
@@ -413,6 +413,26 @@ def _to_obs(obs: Any, space: spaces.Box) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 
 
+def env_initializers(build_task: Callable[..., Any]) -> tuple[Callable[..., None], Callable[..., None]]:
+    """The ``__init__`` of an id's single env class and of its vector env class: the shell's arguments by name
+    (defaults as in :class:`SixDofEnv` / :class:`SixDofVectorEnv`), every other keyword to ``build_task``."""
+
+    def init(self, params=None, randomize=None, backend="auto", render_mode=None, divergence_reward=-10.0,
+             noise_stream="counter", **kwargs):
+        SixDofEnv.__init__(self, build_task(**kwargs), params=params, randomize=randomize, backend=backend,
+                           render_mode=render_mode, divergence_reward=divergence_reward, noise_stream=noise_stream)
+
+    def vinit(self, num_envs=1, params=None, randomize=None, max_episode_steps=None, autoreset_mode=None,
+              render_mode=None, divergence_reward=-10.0, backend="jax", num_shards=None, noise_stream="counter",
+              **kwargs):
+        SixDofVectorEnv.__init__(self, build_task(**kwargs), num_envs, params=params, randomize=randomize,
+                                 max_episode_steps=max_episode_steps, autoreset_mode=autoreset_mode,
+                                 render_mode=render_mode, divergence_reward=divergence_reward, backend=backend,
+                                 num_shards=num_shards, noise_stream=noise_stream)
+
+    return init, vinit
+
+
 class SixDofEnv(gym.Env):
     """Gymnasium env running a functional task (subclasses set the task and document it)."""
 
@@ -426,6 +446,7 @@ class SixDofEnv(gym.Env):
         backend: str = "auto",
         render_mode: str | None = None,
         divergence_reward: float = -10.0,
+        noise_stream: str = "counter",
     ):
         self.task = task
         self.params = coerce_params(task, params)
@@ -438,7 +459,7 @@ class SixDofEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (task.action_size,), dtype=np.float32)
         self.observation_space: spaces.Box = _obs_space(task)
         self._bool_keys = frozenset(bool_info_keys(task))
-        self._core = _Core(task, _validate_spec(self.params, randomize), divergence_reward)
+        self._core = _Core(task, _validate_spec(self.params, randomize), divergence_reward, noise_stream)
         self._state: Any = None  # ShellState (numpy backend, or materialised lazily from the JAX flat vector)
         self._key: Any = None
         self._trajectory: list[np.ndarray] = []
@@ -690,6 +711,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         divergence_reward: float = -10.0,
         backend: str = "jax",
         num_shards: int | None = None,
+        noise_stream: str = "counter",
     ):
         if not HAS_JAX:
             raise ImportError("native vector envs need JAX: pip install 'sixdof[jax]'")
@@ -715,7 +737,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         self.action_space = spaces.Box(-1.0, 1.0, (self.num_envs, task.action_size), dtype=np.float32)
         self.single_observation_space: spaces.Box = _obs_space(task)
         self.observation_space: spaces.Box = _obs_space(task, self.num_envs)
-        self._core = _Core(task, _validate_spec(self.params, randomize), divergence_reward)
+        self._core = _Core(task, _validate_spec(self.params, randomize), divergence_reward, noise_stream)
         self._keys: Any = None
         self._packed_state: Any = None  # the batched ShellState packed per dtype (see envs/packing.py)
         self._state_cache: Any = None  # its unpacked pytree, built on demand (``state`` / ``carry``)

@@ -7,7 +7,9 @@ seed + episode number) and records the privileged state ``info["state"]``, the o
 every 5th step is stored. The test replays the same rollouts and requires agreement to 1e-9 (relative to
 the signal's scale). The envs have since changed their default integration scheme (actuator output at the
 RK4 stage times, fewer substeps); the replay selects 90fd971's scheme through the env options
-(``sixdof.envs.registration.earlier_integration``), so every other part of the envs is still pinned.
+(``sixdof.envs.registration.earlier_integration``), and the JAX cases draw 90fd971's noise stream
+(``noise_stream="split"``; the default is now the counter stream, :mod:`sixdof.envs.noise`), so every other
+part of the envs is still pinned.
 
 Bit-level agreement holds only for the same numerical libraries: the rollouts cast actions and observations
 to float32, so a one-ulp difference of a numpy/JAX release (seen: numpy 2.4.6 against the release the file
@@ -55,8 +57,10 @@ def rollout(env_id: str, backend: str, seed: int, steps: int = STEPS) -> dict[st
     from sixdof.envs.registration import earlier_integration
 
     # 90fd971's integration (the actuator's end-of-substep output held over each substep, its substep counts),
-    # now an env option; the defaults since feed the lags' outputs to the RK4 stages at their times
-    env = gym.make(env_id, backend=backend, disable_env_checker=True, **earlier_integration(env_id))
+    # now an env option; the defaults since feed the lags' outputs to the RK4 stages at their times. The JAX
+    # backend draws 90fd971's noise with noise_stream="split" (the default since is the counter stream).
+    extra = {"noise_stream": "split"} if backend == "jax" else {}
+    env = gym.make(env_id, backend=backend, disable_env_checker=True, **earlier_integration(env_id), **extra)
     agent = make_pid(env)
     rng = np.random.default_rng(seed)
     episode = 0

@@ -1,0 +1,112 @@
+"""The JAX envs' noise draws from a per-env key: the counter stream (default) and the split stream.
+
+Both give standard normals and uniforms in [0, 1) in the default float dtype (float32, or float64 under
+``jax_enable_x64``), from Threefry-2x32 with 20 rounds, the counter-based hash under ``jax.random`` (Salmon et
+al. 2011, "Parallel random numbers: as easy as 1, 2, 3", SC11).
+
+``"counter"`` (default): an episode's key stays fixed and every draw is the hash of a distinct counter.
+  - step ``t`` of the episode (the shell's step count, 0 first) hashes the 2 x 32-bit counters ``(j, t)``,
+    ``j = 0, 1, ...``;
+  - the reset first derives the episode key, ``hash(key, (2**31, 0))``, then hashes ``(2**30 + j, 0)`` with it.
+  Every hash gives two 32-bit words and both are used, so a step of ``n`` float32 draws costs ``ceil(n / 2)``
+  hashes and no key split: the QuadHover-v0 vector env ran 1.20x (N = 4096) and 1.26x (N = 1024) the steps/s
+  it ran with the split stream (one interleaved run of ``python -m sixdof.benchmarks.envs --noise``).
+``"split"``: ``jax.random.split(key, 3)`` per step and per reset, then ``jax.random.normal`` / ``uniform``
+  (one word per hash; sixdof's stream before the counter stream, which the trajectories pinned in
+  ``tests/data`` were recorded with).
+
+Under ``vmap`` over the keys (the vector env) a sub-env draws exactly what a single env with its key draws.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from sixdof.dynamics.backend import HAS_JAX
+
+if HAS_JAX:  # the numpy backend draws from np_random and needs only check_noise_stream
+    import jax
+    import jax.numpy as jnp
+    from jax import lax
+    from jax.extend.random import threefry_2x32
+
+__all__ = ["NOISE_STREAMS", "check_noise_stream", "reset_draws", "step_draws"]
+
+NOISE_STREAMS = ("counter", "split")
+_RESET_OFFSET = 2**30  # first word of the reset draws' counters (a step's never reaches it)
+_NEXT_KEY = 2**31  # first word of the counter that derives the next episode's key
+
+
+def check_noise_stream(name: Any) -> str:
+    """``name`` if it is one of :data:`NOISE_STREAMS`, else a ValueError naming it."""
+    if name not in NOISE_STREAMS:
+        raise ValueError(f"noise_stream must be one of {NOISE_STREAMS}, got {name!r}")
+    return str(name)
+
+
+def _float_dtype() -> Any:
+    return jax.dtypes.canonicalize_dtype(jnp.float64)
+
+
+def _hash(key: Any, first: Any, second: Any) -> Any:
+    """Both words of Threefry-2x32(key, (first[i], second[i])) for every i: (2 m,) uint32, the m first words
+    of the outputs then the m second words."""
+    return threefry_2x32((key[0], key[1]), jnp.concatenate([first, second]))
+
+
+def _units(key: Any, offset: int, counter: Any, n: int, dtype: Any) -> Any:
+    """``n`` uniforms in [0, 1) of ``dtype`` from the counters ``(offset + j, counter)``: float32 from 23 bits of
+    one word, float64 from 52 bits of a word pair (as jax.random.uniform builds its floats)."""
+    if n == 0:
+        return jnp.zeros(0, dtype)
+    wide = np.dtype(dtype).itemsize == 8
+    m = n if wide else -(-n // 2)
+    first = lax.iota(jnp.uint32, m) + jnp.uint32(offset)
+    second = jnp.full((m,), counter, dtype=jnp.uint32)
+    words = _hash(key, first, second)
+    if wide:
+        bits = (words[:m].astype(jnp.uint64) << np.uint64(32)) | words[m:].astype(jnp.uint64)
+        one = np.uint64(np.float64(1.0).view(np.uint64))
+        f = lax.bitcast_convert_type((bits >> np.uint64(12)) | one, jnp.float64)
+    else:
+        one32 = np.uint32(np.float32(1.0).view(np.uint32))
+        f = lax.bitcast_convert_type((words[:n] >> np.uint32(9)) | one32, jnp.float32)
+    return (f - 1.0).astype(dtype)
+
+
+def _normals(u: Any) -> Any:
+    """Standard normals from uniforms in [0, 1): sqrt(2) erfinv(v), v uniform on (-1, 1) (jax.random.normal's
+    transform)."""
+    dtype = u.dtype
+    lo = np.nextafter(np.array(-1.0, dtype), np.array(np.inf, dtype))
+    v = jnp.maximum(lo, u * (np.array(1.0, dtype) - lo) + lo)
+    return np.array(np.sqrt(2.0), dtype) * lax.erf_inv(v)
+
+
+def _counter_draws(key: Any, offset: int, counter: Any, n_normal: int, n_uniform: int) -> tuple[Any, Any]:
+    u = _units(key, offset, counter, n_normal + n_uniform, _float_dtype())
+    return _normals(u[:n_normal]), u[n_normal:]
+
+
+def reset_draws(stream: str, key: Any, n_normal: int, n_uniform: int) -> tuple[Any, Any, Any]:
+    """``(episode key, normals (n_normal,), uniforms (n_uniform,))`` of a reset from ``key`` (uint32 (2,), a
+    ``PRNGKey``); the episode key is what the steps of that episode get."""
+    if stream == "split":
+        key, kn, ku = jax.random.split(key, 3)
+        return key, jax.random.normal(kn, (n_normal,)), jax.random.uniform(ku, (n_uniform,))
+    words = _hash(key, jnp.full((1,), _NEXT_KEY, dtype=jnp.uint32), jnp.zeros((1,), dtype=jnp.uint32))
+    key = words.astype(key.dtype)
+    normal, uniform = _counter_draws(key, _RESET_OFFSET, 0, n_normal, n_uniform)
+    return key, normal, uniform
+
+
+def step_draws(stream: str, key: Any, t: Any, n_normal: int, n_uniform: int) -> tuple[Any, Any, Any]:
+    """``(key after the step, normals, uniforms)`` of step ``t`` (int, the step count in the episode) of an
+    episode keyed ``key``. The counter stream keeps the key; the split stream splits it."""
+    if stream == "split":
+        key, kn, ku = jax.random.split(key, 3)
+        return key, jax.random.normal(kn, (n_normal,)), jax.random.uniform(ku, (n_uniform,))
+    normal, uniform = _counter_draws(key, 0, jnp.asarray(t).astype(jnp.uint32), n_normal, n_uniform)
+    return key, normal, uniform
