@@ -5,9 +5,10 @@ All of them are built first and timed in 15 interleaved rounds of 0.15 s (median
 QuadHover-v0 / id at the largest N (the issue's goal: the AUV and ROV ids within 2x of the quad).
 
 Run: ``python -m sixdof.benchmarks.envs [--quick] [--ids QuadHover-v0,...] [--sizes 1,64] [--graph | --graph-only]
-[--compile] [--cpu-devices 2] [--integration] [--noise] [--carry]``. ``--integration`` times each id with its
+[--compile] [--cpu-devices 2] [--integration] [--noise] [--xla-options] [--carry]``. ``--integration`` times each id with its
 default integration and with ``sixdof.envs.registration.earlier_integration(id)`` side by side; ``--noise`` with
-the default counter noise stream and with ``noise_stream="split"`` (:mod:`sixdof.envs.noise`); ``--carry`` times
+the default counter noise stream and with ``noise_stream="split"`` (:mod:`sixdof.envs.noise`); ``--xla-options``
+the vector step compiled with ``sixdof.envs.shell.vector_compiler_options()`` and with XLA's defaults; ``--carry`` times
 the vector env's default carry against its alternatives (``benchmarks/carry.py``).
 
 ``--compare crazyflow`` instead compares QuadHover-v0 with crazyflow 0.4.0's DroneReachPos-v0 (installed by the
@@ -107,6 +108,34 @@ def compare_noise(ids: list[str], sizes: list[int], repeats: int, min_time: floa
     (:mod:`sixdof.envs.noise`), interleaved."""
     compare_options(ids, sizes, repeats, min_time, "noise stream", "noise stream",
                     lambda env_id: {"noise_stream": "split"}, lambda env_id: ("counter", "split"), numpy=False)
+
+
+def compare_xla_options(ids: list[str], sizes: list[int], repeats: int, min_time: float) -> None:
+    """Steps/s of each id's vector env with its step compiled with ``shell.vector_compiler_options()`` (the
+    default) and with XLA's own defaults (the same step function re-jitted without options), interleaved."""
+    from sixdof.envs.shell import vector_compiler_options
+
+    print(f"# vector env steps/s, step compiled with {vector_compiler_options() or 'no options'} vs XLA's defaults "
+          f"(interleaved, median of {repeats} rounds); {os.cpu_count()} CPUs, jax {jax.__version__} on "
+          f"{jax.default_backend()}, x64={cast(Any, jax.config).jax_enable_x64}")
+    rows = []
+    for env_id in ids:
+        row_new, row_old, row_ratio = [env_id, "sixdof's"], ["", "XLA defaults"], ["", "ratio"]
+        for n in sizes:
+            run_new, venv_new = vector_stepper(env_id, n)
+            run_old, venv_old = vector_stepper(env_id, n)
+            env = cast(Any, venv_old.unwrapped)
+            env._packed_step_fn = jax.jit(env._packed_step().__wrapped__)  # this env only; kept until a reset
+            run_old()
+            med = interleaved_median_rates({"new": run_new, "old": run_old}, repeats, min_time)
+            venv_new.close()
+            venv_old.close()
+            row_new.append(fmt_rate(med["new"]))
+            row_old.append(fmt_rate(med["old"]))
+            row_ratio.append(f"{med['new'] / med['old']:.2f}x")
+        rows += [row_new, row_old, row_ratio]
+        print(f"  done {env_id}", flush=True)
+    print_table(["env id", "compile options"] + [f"make_vec N={n}" for n in sizes], rows)
 
 
 def compare_options(ids: list[str], sizes: list[int], repeats: int, min_time: float, what: str, column: str,
@@ -382,6 +411,8 @@ def main(argv=None) -> None:
                     help="compare each id's default integration with earlier_integration(id) (steps/s, interleaved)")
     ap.add_argument("--noise", action="store_true",
                     help="compare each id's default counter noise stream with noise_stream='split' (steps/s, interleaved)")
+    ap.add_argument("--xla-options", action="store_true",
+                    help="compare the vector step compiled with sixdof's XLA options and with XLA's defaults")
     ap.add_argument("--carry", action="store_true",
                     help="compare the vector env's carry layouts (benchmarks/carry.py; default --sizes 64,4096)")
     ap.add_argument("--cpu-devices", type=int, default=1,
@@ -415,6 +446,9 @@ def main(argv=None) -> None:
         return
     if args.integration:
         compare_integration(args.ids.split(","), sizes, repeats=3 if args.quick else 5, min_time=min_time)
+        return
+    if args.xla_options:
+        compare_xla_options(args.ids.split(","), sizes, repeats=3 if args.quick else 15, min_time=0.1 if args.quick else 0.15)
         return
     if args.noise:  # many short rounds, as the main table
         compare_noise(args.ids.split(","), sizes, repeats=3 if args.quick else 15, min_time=0.1 if args.quick else 0.15)

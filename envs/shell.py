@@ -113,6 +113,31 @@ def enable_compile_cache() -> str | None:
 _BATCH_KEYS: Any = None
 
 
+# XLA:CPU hands reductions and fused dots to YNNPACK library kernels by default. In the vector step those are
+# reductions over a sub-env's 3-6 components and 5x5 Dryden products, where XLA's own loops were faster:
+# QuadHover-v0 at N = 4096 ran 1.13x the steps/s with only the individual dots left to YNNPACK (1.06x with
+# none), ROVStationKeep-v0 0.99x (in-process A/B, 15 interleaved rounds). A jaxlib without the option
+# (older than this one) compiles with its defaults.
+_VECTOR_CPU_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": "LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT"}
+_VECTOR_OPTIONS: dict[str, str] | None = None
+
+
+def vector_compiler_options() -> dict[str, str]:
+    """The XLA compiler options of the vector env's jitted step and rollouts: :data:`_VECTOR_CPU_OPTIONS` on a
+    CPU backend whose XLA accepts them (checked once per process on a tiny compile), else none."""
+    global _VECTOR_OPTIONS
+    if _VECTOR_OPTIONS is None:
+        _VECTOR_OPTIONS = {}
+        if jax.default_backend() == "cpu":
+            try:
+                jax.jit(lambda x: jnp.sum(x, axis=-1), compiler_options=_VECTOR_CPU_OPTIONS).lower(
+                    jnp.zeros((8, 4))).compile()
+                _VECTOR_OPTIONS = dict(_VECTOR_CPU_OPTIONS)
+            except Exception:  # an XLA that does not know the option: its defaults
+                pass
+    return _VECTOR_OPTIONS
+
+
 def _seed_keys(seeds: list[int]) -> Any:
     """``jnp.stack([jax.random.PRNGKey(s) for s in seeds])`` in one vmapped call (the loop dispatched one op per
     seed: 12.5 s for 4096 sub-envs on the 2-core CPU, 0.07 s vmapped); the same keys. Seeds outside int32 go
@@ -677,7 +702,7 @@ def make_rollout(venv: "SixDofVectorEnv", policy_apply: Callable[[Any, Any, Any]
                         cols["truncated"][..., 0] > 0.5, info, to_obs(carry.state.obs), aux)
         return carry, batch
 
-    return jax.jit(run)
+    return jax.jit(run)  # no compiler options: trainers call it inside their own jit
 
 
 # --------------------------------------------------------------------------------------------------
@@ -821,7 +846,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
                 keys, st, needs_reset, out = device_step(keys, sp.unpack(state), needs_reset, actions, pp.unpack(params), limit)
                 return keys, sp.pack(st), needs_reset, out
 
-            fn = jax.jit(packed_step)
+            fn = jax.jit(packed_step, compiler_options=vector_compiler_options() or None)
             if key is not None:
                 _JIT_CACHE[key] = (None, fn)
         self._packed_step_fn = fn
@@ -1105,7 +1130,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
                 carry, batch = run(VectorCarry(keys, sp.unpack(state), needs_reset, pp.unpack(params)), policy_params, key)
                 return carry.keys, sp.pack(carry.state), carry.needs_reset, batch
 
-            fn = cache[(policy_fn, int(num_steps), sp, pp)] = jax.jit(packed_run)
+            fn = cache[(policy_fn, int(num_steps), sp, pp)] = jax.jit(packed_run,
+                                                                    compiler_options=vector_compiler_options() or None)
         if key is None:
             key = jax.random.PRNGKey(0)
         self._keys, self._packed_state, self._needs_reset, batch = fn(

@@ -401,3 +401,34 @@ def test_float32_envs_run_and_agree():
     env = {**os.environ, "JAX_ENABLE_X64": "0"}
     proc = subprocess.run([sys.executable, "-c", F32_SCRIPT], capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-3000:]
+
+
+def test_vector_step_leaves_reductions_to_xla_and_keeps_the_values():
+    """On the CPU the vector step compiles without YNNPACK reduction fusions (envs.shell.vector_compiler_options),
+    and it gives what the same step compiled with XLA's defaults gives."""
+    import jax
+    import jax.numpy as jnp
+
+    from sixdof.envs.shell import _VECTOR_CPU_OPTIONS, vector_compiler_options
+
+    opts = vector_compiler_options()
+    if jax.default_backend() != "cpu" or not opts:
+        pytest.skip("not a CPU backend whose XLA takes the option")
+    assert opts == _VECTOR_CPU_OPTIONS
+    n = 1024  # XLA's cost model gives YNNPACK the reductions from about this batch size on
+    venv = gym.make_vec("QuadHover-v0", num_envs=n)
+    venv.reset(seed=0)
+    u = venv.unwrapped
+    args = (u._keys, u._packed_state, u._needs_reset, jnp.zeros((n, 4)), u._params_packed, u._limit_dev)
+    ours = u._packed_step()
+    default = jax.jit(ours.__wrapped__)  # the same step function, XLA's default options
+
+    def ynn_reductions(fn):
+        text = fn.lower(*args).compile().as_text()
+        return [ln for ln in text.splitlines() if "__ynn_fusion" in ln and "reduce_" in ln]
+
+    assert ynn_reductions(ours) == []
+    assert len(ynn_reductions(default)) > 0  # the defaults do use them (else the option would do nothing)
+    for a, b in zip(jax.tree_util.tree_leaves(ours(*args)), jax.tree_util.tree_leaves(default(*args))):
+        np.testing.assert_allclose(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64), rtol=1e-12, atol=1e-12)
+    venv.close()
