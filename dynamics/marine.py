@@ -285,9 +285,10 @@ _RK4_B = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)  # and weights
 
 
 def rk4(f: Any, x: Array, h: Any, args: tuple, xp: Any, finite_guard: bool = False,
-        args_mid: tuple | None = None, args_end: tuple | None = None) -> Array:
+        args_mid: tuple | None = None, args_end: tuple | None = None, unroll_stages: bool = False) -> Array:
     """One classical RK4 step ``x + h sum_i b_i k_i`` of ``x_dot = f(x, *args)`` (args held), written as a
-    loop over the four stages (:func:`fori`: JAX traces the derivative once instead of four times).
+    loop over the four stages (:func:`fori`: JAX traces the derivative once instead of four times), or with
+    ``unroll_stages`` as four traced copies (no XLA loop between the stages, at a longer compile).
 
     ``args_mid`` / ``args_end``: the arguments at t + h/2 (stages 2, 3) and t + h (stage 4) for inputs that vary
     over the step, as in :func:`sixdof.dynamics.integrators.rk4_step` (4th order for a smooth input); under JAX
@@ -316,6 +317,12 @@ def rk4(f: Any, x: Array, h: Any, args: tuple, xp: Any, finite_guard: bool = Fal
         return k, acc + b[i] * k
 
     zero = xp.zeros_like(x)
-    _, acc = fori(4, stage, (zero, zero), xp)
+    if unroll_stages:
+        carry = (zero, zero)
+        for i in range(4):
+            carry = stage(i, carry)
+        acc = carry[1]
+    else:
+        _, acc = fori(4, stage, (zero, zero), xp)
     x = x + h * acc
     return xp.where(xp.isfinite(x), x, 1e3) if finite_guard else x
