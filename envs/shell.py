@@ -114,10 +114,11 @@ _BATCH_KEYS: Any = None
 
 
 # XLA:CPU hands reductions and fused dots to YNNPACK library kernels by default. In the vector step those are
-# reductions over a sub-env's 3-6 components and 5x5 Dryden products, where XLA's own loops were faster:
-# QuadHover-v0 at N = 4096 ran 1.13x the steps/s with only the individual dots left to YNNPACK (1.06x with
-# none), ROVStationKeep-v0 0.99x (in-process A/B, 15 interleaved rounds). A jaxlib without the option
-# (older than this one) compiles with its defaults.
+# reductions over a sub-env's 4-6 components and the quad's 4x4 allocation products A w^2, where XLA's own loops
+# were faster: QuadHover-v0 at N = 4096 ran 1.13x the steps/s with only the individual dots left to YNNPACK
+# (1.06x with none), ROVStationKeep-v0 0.99x (in-process A/B, 15 interleaved rounds; ``python -m
+# sixdof.benchmarks.envs --xla-options``). A jaxlib without the option (older than this one) compiles with its
+# defaults.
 _VECTOR_CPU_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": "LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT"}
 _VECTOR_OPTIONS: dict[str, str] | None = None
 
