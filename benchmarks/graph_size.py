@@ -140,7 +140,9 @@ def graph_size(fn: Callable, *args: Any) -> dict[str, int]:
     ``fn`` is a JAX-traceable function or an already jitted one (``jax.jit`` result); ``args`` are its
     arguments (arrays or pytrees; shapes and dtypes matter, values do not). Compiles for the default backend.
     """
-    closed = jax.make_jaxpr(fn)(*args)
+    # a jitted function with compiler options (the vector env's step) cannot be traced inside another trace:
+    # its jaxpr comes from the Python function it wraps (the same equations, without the outer jit)
+    closed = jax.make_jaxpr(getattr(fn, "__wrapped__", fn))(*args)
     body = _unwrap(closed)
     jitted = fn if hasattr(fn, "lower") else jax.jit(fn)
     lowered = jitted.lower(*args)
