@@ -216,7 +216,7 @@ def _validate_spec(params: Any, spec: Mapping[str, float] | None) -> dict[str, f
 
 
 # --------------------------------------------------------------------------------------------------
-# Pure reset/step on a key chain (shared by the single and the vector env)
+# Pure reset/step from a per-env key (shared by the single and the vector env; noise streams: envs/noise.py)
 # --------------------------------------------------------------------------------------------------
 
 
