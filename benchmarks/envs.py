@@ -127,15 +127,23 @@ def compare_xla_options(ids: list[str], sizes: list[int], repeats: int, min_time
             env = cast(Any, venv_old.unwrapped)
             env._packed_step_fn = jax.jit(env._packed_step().__wrapped__)  # this env only; kept until a reset
             run_old()
-            med = interleaved_median_rates({"new": run_new, "old": run_old}, repeats, min_time)
-            venv_new.close()
-            venv_old.close()
-            row_new.append(fmt_rate(med["new"]))
-            row_old.append(fmt_rate(med["old"]))
-            row_ratio.append(f"{med['new'] / med['old']:.2f}x")
+            for row, cell in zip((row_new, row_old, row_ratio), _time_pair((run_new, venv_new), (run_old, venv_old),
+                                                                            repeats, min_time)):
+                row.append(cell)
         rows += [row_new, row_old, row_ratio]
         print(f"  done {env_id}", flush=True)
     print_table(["env id", "compile options"] + [f"make_vec N={n}" for n in sizes], rows)
+
+
+def _time_pair(new: tuple[Callable[[], int], Any], old: tuple[Callable[[], int], Any], repeats: int,
+               min_time: float) -> tuple[str, str, str]:
+    """The cells (new steps/s, old steps/s, ratio) of two ``(run, env or None)`` timed in interleaved rounds;
+    the envs are closed after."""
+    med = interleaved_median_rates({"new": new[0], "old": old[0]}, repeats, min_time)
+    for _, env in (new, old):
+        if env is not None:
+            env.close()
+    return fmt_rate(med["new"]), fmt_rate(med["old"]), f"{med['new'] / med['old']:.2f}x"
 
 
 def compare_options(ids: list[str], sizes: list[int], repeats: int, min_time: float, what: str, column: str,
@@ -155,14 +163,8 @@ def compare_options(ids: list[str], sizes: list[int], repeats: int, min_time: fl
         new_label, old_label = labels(env_id)
         row_new, row_old, row_ratio = [env_id, new_label], ["", old_label], ["", "ratio"]
         for _, make in cols:
-            runs = {"new": make({}), "old": make(old)}
-            med = interleaved_median_rates({k: r[0] for k, r in runs.items()}, repeats, min_time)
-            for r in runs.values():
-                if r[1] is not None:
-                    r[1].close()
-            row_new.append(fmt_rate(med["new"]))
-            row_old.append(fmt_rate(med["old"]))
-            row_ratio.append(f"{med['new'] / med['old']:.2f}x")
+            for row, cell in zip((row_new, row_old, row_ratio), _time_pair(make({}), make(old), repeats, min_time)):
+                row.append(cell)
         rows += [row_new, row_old, row_ratio]
         print(f"  done {env_id}", flush=True)
     print_table(["env id", column] + [c[0] for c in cols], rows)

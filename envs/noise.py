@@ -90,12 +90,17 @@ def _counter_draws(key: Any, offset: int, counter: Any, n_normal: int, n_uniform
     return _normals(u[:n_normal]), u[n_normal:]
 
 
+def _split_draws(key: Any, n_normal: int, n_uniform: int) -> tuple[Any, Any, Any]:
+    """The split stream's draws, for a step and a reset alike: split the key in three, draw from two."""
+    key, kn, ku = jax.random.split(key, 3)
+    return key, jax.random.normal(kn, (n_normal,)), jax.random.uniform(ku, (n_uniform,))
+
+
 def reset_draws(stream: str, key: Any, n_normal: int, n_uniform: int) -> tuple[Any, Any, Any]:
     """``(episode key, normals (n_normal,), uniforms (n_uniform,))`` of a reset from ``key`` (uint32 (2,), a
     ``PRNGKey``); the episode key is what the steps of that episode get."""
     if stream == "split":
-        key, kn, ku = jax.random.split(key, 3)
-        return key, jax.random.normal(kn, (n_normal,)), jax.random.uniform(ku, (n_uniform,))
+        return _split_draws(key, n_normal, n_uniform)
     words = _hash(key, jnp.full((1,), _NEXT_KEY, dtype=jnp.uint32), jnp.zeros((1,), dtype=jnp.uint32))
     key = words.astype(key.dtype)
     normal, uniform = _counter_draws(key, _RESET_OFFSET, 0, n_normal, n_uniform)
@@ -106,7 +111,6 @@ def step_draws(stream: str, key: Any, t: Any, n_normal: int, n_uniform: int) -> 
     """``(key after the step, normals, uniforms)`` of step ``t`` (int, the step count in the episode) of an
     episode keyed ``key``. The counter stream keeps the key; the split stream splits it."""
     if stream == "split":
-        key, kn, ku = jax.random.split(key, 3)
-        return key, jax.random.normal(kn, (n_normal,)), jax.random.uniform(ku, (n_uniform,))
+        return _split_draws(key, n_normal, n_uniform)
     normal, uniform = _counter_draws(key, 0, jnp.asarray(t).astype(jnp.uint32), n_normal, n_uniform)
     return key, normal, uniform
