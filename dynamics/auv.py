@@ -84,7 +84,7 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 
 from sixdof.dynamics import marine
-from sixdof.dynamics.backend import namespace, stack
+from sixdof.dynamics.backend import materialize, namespace, stack
 from sixdof.dynamics.effects import make_effects
 from sixdof.dynamics.rotations import cross
 from sixdof.dynamics.marine_effects import (
@@ -501,7 +501,9 @@ def _norm(*c: Array) -> Array:
 
 
 def _wrench(xp: Any, r: Array, F: Array) -> Array:
-    """[F; r x F] for a force F [N] applied at r [m] (body)."""
+    """[F; r x F] for a force F [N] applied at r [m] (body). F is materialised first (JAX): it is the fin or
+    hull force, whose sines and norms XLA would otherwise recompute for each of the six wrench components."""
+    F = materialize(xp, F)
     return xp.concatenate([F, cross(r, F)])
 
 

@@ -34,6 +34,8 @@ __all__ = [
     "namespace",
     "is_jax",
     "is_tracer",
+    "materialize",
+    "stack",
     "check_array",
     "require_jax",
 ]
@@ -96,6 +98,21 @@ def stack(xp: Any, items: Any) -> Any:
     if xp is np:
         return np.array(items)
     return xp.stack(items)
+
+
+def materialize(xp: Any, x: Any) -> Any:
+    """``x`` unchanged; on JAX through ``lax.optimization_barrier``, so XLA computes it once into a buffer.
+
+    For a value that fans out into many outputs of one small vector (a force F into the wrench [F; r x F]):
+    under ``vmap`` XLA:CPU fuses the producer into every element of the consuming ``concatenate`` and
+    recomputes it per element (scalar code over a (batch, 6) row-major array), including its sines and square
+    roots. Materialising F first was 1.08x-1.20x faster for the AUVDepth-v0 vector step at N = 4096 (four
+    in-process A/B runs); the same barrier elsewhere (the quadcopter derivative, the ROV's terms) measured
+    0.93x-1.08x, so it is used only where it was measured to pay. The values are the same; gradients and vmap
+    pass through. Identity on numpy."""
+    if xp is np or not HAS_JAX:
+        return x
+    return jax.lax.optimization_barrier(x)
 
 
 def require_jax() -> None:

@@ -122,8 +122,18 @@ def quat_rate_matrix(q: Array) -> Array:
 
 
 def quat_derivative(q: Array, omega_body: Array) -> Array:
-    """q_dot = 0.5 q ⊗ [0, omega] for body angular velocity omega [rad/s]."""
-    return quat_rate_matrix(q) @ omega_body
+    """q_dot = 0.5 q ⊗ [0, omega] = T(q) omega for body angular velocity omega [rad/s].
+
+    numpy: ``T(q) @ omega`` (the BLAS rounding the pinned trajectories were written with). JAX: the four sums
+    written out, so that under vmap they are elementwise over the batch instead of a batched (4, 3) dot and the
+    transposed copy of T it needs (AUVDepth-v0 vector step at N = 4096: 1.08x, in-process A/B)."""
+    xp = namespace(q, omega_body)
+    if xp is np:
+        return quat_rate_matrix(q) @ omega_body
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    p, r, s = omega_body[0], omega_body[1], omega_body[2]
+    return 0.5 * stack(xp, [-x * p - y * r - z * s, w * p - z * r + y * s, z * p + w * r - x * s,
+                            -y * p + x * r + w * s])
 
 
 def euler_to_quat(phi: Array, theta: Array, psi: Array) -> Array:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from typing import Any
 
 from sixdof.dynamics.backend import namespace
@@ -52,9 +54,12 @@ def tracking_reward(error: Array, scale: float) -> Array:
 
 
 def wrap_angle(a: Array) -> Array:
-    """Wrap an angle [rad] to (-pi, pi]."""
+    """Wrap an angle [rad] to (-pi, pi]: ``pi - ((pi - a) mod 2 pi)``.
+
+    The same angle as ``atan2(sin a, cos a)`` without the three transcendental calls: XLA:CPU evaluates atan2
+    with scalar code, and that one wrap cost ~0.4 ms of the ROVStationKeep-v0 vector step at N = 4096 (~3 %)."""
     xp = namespace(a)
-    return xp.arctan2(xp.sin(a), xp.cos(a))
+    return math.pi - xp.mod(math.pi - a, 2.0 * math.pi)
 
 
 def repeat(n: int, body: Any, carry: Any) -> Any:

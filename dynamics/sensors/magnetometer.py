@@ -147,8 +147,10 @@ def mag_heading(m_body: Array, phi: Array, theta: Array, field_world: Array) -> 
     ct, st = xp.cos(theta), xp.sin(theta)
     mhx = ct * m_body[0] + st * (sf * m_body[1] + cf * m_body[2])
     mhy = cf * m_body[1] - sf * m_body[2]
-    d = xp.arctan2(field_world[1], field_world[0]) - xp.arctan2(mhy, mhx)
-    return xp.arctan2(xp.sin(d), xp.cos(d))
+    # angle(f) - angle(m_h) of the horizontal field f and the levelled measurement m_h, wrapped: one atan2 of
+    # (m_h x f, m_h . f) instead of two atan2 and a wrap (XLA:CPU runs atan2 as scalar code)
+    f0, f1 = field_world[0], field_world[1]
+    return xp.arctan2(mhx * f1 - mhy * f0, mhx * f0 + mhy * f1)
 
 
 def mag_init(params: MagnetometerParams, noise: Array | None = None) -> MagnetometerState:

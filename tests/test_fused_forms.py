@@ -1,0 +1,88 @@
+"""The forms rewritten for XLA's fusion (``backend.materialize``, ``rotations.quat_derivative`` on JAX,
+``envs.common.wrap_angle``, ``magnetometer.mag_heading``) compute what their definitions say.
+
+Each is checked against an independent formula (not the code it replaced): the quaternion product
+q ⊗ [0, omega], the complex argument of exp(i a), and the angle between two complex numbers.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sixdof.dynamics.backend import materialize
+from sixdof.dynamics.rotations import quat_derivative
+from sixdof.dynamics.sensors.magnetometer import mag_heading
+from sixdof.envs.common import wrap_angle
+
+jax = pytest.importorskip("jax")
+jnp = jax.numpy
+
+
+def _quat_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a ⊗ b, [w, x, y, z]."""
+    w1, v1 = a[0], a[1:]
+    w2, v2 = b[0], b[1:]
+    return np.concatenate([[w1 * w2 - v1 @ v2], w1 * v2 + w2 * v1 + np.cross(v1, v2)])
+
+
+def test_materialize_is_identity_and_transparent_to_grad_and_vmap():
+    x = np.arange(3.0)
+    assert materialize(np, x) is x  # numpy: the same object, nothing inserted
+
+    def f(v):
+        return jnp.sum(materialize(jnp, jnp.sin(v)) ** 2)
+
+    assert "optimization_barrier" in str(jax.make_jaxpr(f)(jnp.ones(3)))
+    v = jnp.asarray([0.3, -1.2, 2.0])
+    np.testing.assert_allclose(f(v), np.sum(np.sin(np.asarray(v)) ** 2), rtol=1e-15)
+    np.testing.assert_allclose(jax.grad(f)(v), 2 * np.sin(v) * np.cos(v), rtol=1e-14)
+    batch = jnp.stack([v, 2 * v])
+    np.testing.assert_allclose(jax.vmap(jax.grad(f))(batch), 2 * np.sin(batch) * np.cos(batch), rtol=1e-14)
+
+
+def test_quat_derivative_equals_half_quaternion_product_on_numpy_and_jax():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        om = rng.normal(size=3) * 2.0
+        want = 0.5 * _quat_product(q, np.concatenate([[0.0], om]))
+        np.testing.assert_allclose(quat_derivative(q, om), want, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(np.asarray(quat_derivative(jnp.asarray(q), jnp.asarray(om))), want,
+                                   rtol=1e-13, atol=1e-15)
+    qs, oms = rng.normal(size=(8, 4)), rng.normal(size=(8, 3))
+    batched = np.asarray(jax.vmap(quat_derivative)(jnp.asarray(qs), jnp.asarray(oms)))
+    for i in range(8):
+        np.testing.assert_allclose(batched[i], quat_derivative(qs[i], oms[i]), rtol=1e-13, atol=1e-15)
+
+
+@pytest.mark.parametrize("xp", [np, jnp], ids=["numpy", "jax"])
+def test_wrap_angle_is_the_argument_of_exp_i_a_in_the_half_open_interval(xp):
+    a = np.concatenate([np.random.default_rng(1).uniform(-60.0, 60.0, 5000),
+                        np.arange(-9, 10) * math.pi, [0.0, 1e-12, -1e-12, math.pi / 2]])
+    w = np.asarray(wrap_angle(xp.asarray(a)))
+    want = np.angle(np.exp(1j * a))  # in [-pi, pi]
+    diff = np.abs(np.angle(np.exp(1j * (w - want))))  # the same angle modulo 2 pi
+    assert diff.max() < 1e-13
+    assert np.all(w > -math.pi) and np.all(w <= math.pi)  # odd multiples of pi land on +pi
+    np.testing.assert_array_equal(w[np.abs(np.abs(want) - math.pi) < 1e-9] > 0, True)
+
+
+def test_mag_heading_is_the_angle_from_the_levelled_field_to_the_world_field():
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        m = rng.normal(size=3)
+        phi, theta = rng.uniform(-1.2, 1.2, 2)
+        f = rng.normal(size=3)
+        # level the body field: rotate by roll, then by pitch (body -> horizontal frame)
+        c, s = math.cos(phi), math.sin(phi)
+        m1 = np.array([m[0], c * m[1] - s * m[2], s * m[1] + c * m[2]])
+        c, s = math.cos(theta), math.sin(theta)
+        mh = np.array([c * m1[0] + s * m1[2], m1[1]])
+        want = np.angle((f[0] + 1j * f[1]) / (mh[0] + 1j * mh[1]))
+        for xp in (np, jnp):
+            got = float(mag_heading(xp.asarray(m), xp.asarray(phi), xp.asarray(theta), xp.asarray(f)))
+            assert abs(got - want) < 1e-12
