@@ -108,7 +108,7 @@ def materialize(xp: Any, x: Any) -> Any:
     recomputes it per element (scalar code over a (batch, 6) row-major array), including its sines and square
     roots. Materialising F first was 1.08x-1.20x faster for the AUVDepth-v0 vector step at N = 4096 (four
     in-process A/B runs); the same barrier elsewhere (the quadcopter derivative, the ROV's terms) measured
-    0.93x-1.08x, so it is used only where it was measured to pay. The values are the same; gradients and vmap
+    0.92x-1.08x, so it is used only where it was measured to pay. The values are the same; gradients and vmap
     pass through. Identity on numpy."""
     if xp is np or not HAS_JAX:
         return x
