@@ -80,7 +80,7 @@ from sixdof.dynamics.params import (
     require_spd,
     static_field,
 )
-from sixdof.dynamics.rotations import euler_to_quat, quat_normalize
+from sixdof.dynamics.rotations import euler_to_quat, quat_derivative_components, quat_normalize
 
 
 __all__ = [
@@ -332,14 +332,6 @@ def _rotmat(q: Vec) -> Vec:
     )
 
 
-def _quat_dot(q: Vec, om: Vec) -> Vec:
-    """q_dot = 1/2 q ⊗ [0, omega] = T(q) omega (Fossen eq. 2.78)."""
-    w, a, b, c = q
-    p, r, s = om
-    return (0.5 * (-a * p - b * r - c * s), 0.5 * (w * p - c * r + b * s), 0.5 * (c * p + w * r - a * s),
-            0.5 * (-b * p + a * r + w * s))
-
-
 def _drag_body(xp, vb: Vec, wsum: Array, params: QuadParams, sigma: Array) -> Vec:
     """sigma (-sum(w) [k_xy v_x, k_xy v_y, k_z v_z] - c_body ⊙ |v| ⊙ v) [N, FLU] of the air-relative v_b."""
     k = (params.k_drag_xy, params.k_drag_xy, params.k_drag_z)
@@ -488,7 +480,7 @@ def _derivative(s: Vec, held: _Held, params: QuadParams, xp: Any) -> Vec:
     gyro = _gyro(om, held.h_rotor)
     torque = tuple(tau - c + gy for tau, c, gy in zip((tx, ty, tz), om_x_Jom, gyro))
     torque = _add(_add(torque, tau_eff), held.tau_ext)
-    return v + v_dot + _quat_dot(q, om) + _lu3_solve(held.J_lu, torque)
+    return v + v_dot + quat_derivative_components(q, om) + _lu3_solve(held.J_lu, torque)
 
 
 def _check_inputs(x, w, wind_world, f_ext_world, tau_ext_body, vbat=None):

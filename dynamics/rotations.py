@@ -29,6 +29,7 @@ __all__ = [
     "quat_to_rotmat",
     "quat_rate_matrix",
     "quat_derivative",
+    "quat_derivative_components",
     "euler_to_quat",
     "quat_to_euler",
     "euler_to_rotmat",
@@ -121,19 +122,27 @@ def quat_rate_matrix(q: Array) -> Array:
     )
 
 
+def quat_derivative_components(q: Array, omega_body: Array) -> tuple:
+    """q_dot = 1/2 q ⊗ [0, omega] = T(q) omega (Fossen eq. 2.78) on components: ``q`` = (w, x, y, z) and
+    ``omega_body`` = (p, q, r) [rad/s] as sequences of scalars (or of batched arrays); returns the 4 components."""
+    w, a, b, c = q
+    p, r, s = omega_body
+    return (0.5 * (-a * p - b * r - c * s), 0.5 * (w * p - c * r + b * s), 0.5 * (c * p + w * r - a * s),
+            0.5 * (-b * p + a * r + w * s))
+
+
 def quat_derivative(q: Array, omega_body: Array) -> Array:
     """q_dot = 0.5 q ⊗ [0, omega] = T(q) omega for body angular velocity omega [rad/s].
 
     numpy: ``T(q) @ omega`` (the BLAS rounding the pinned trajectories were written with). JAX: the four sums
-    written out, so that under vmap they are elementwise over the batch instead of a batched (4, 3) dot and the
-    transposed copy of T it needs (AUVDepth-v0 vector step at N = 4096: 1.08x, in-process A/B)."""
+    written out (:func:`quat_derivative_components`), so that under vmap they are elementwise over the batch
+    instead of a batched (4, 3) dot and the transposed copy of T it needs (AUVDepth-v0 vector step at
+    N = 4096: 1.08x, in-process A/B)."""
     xp = namespace(q, omega_body)
     if xp is np:
         return quat_rate_matrix(q) @ omega_body
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    p, r, s = omega_body[0], omega_body[1], omega_body[2]
-    return 0.5 * stack(xp, [-x * p - y * r - z * s, w * p - z * r + y * s, z * p + w * r - x * s,
-                            -y * p + x * r + w * s])
+    return stack(xp, list(quat_derivative_components((q[0], q[1], q[2], q[3]),
+                                                     (omega_body[0], omega_body[1], omega_body[2]))))
 
 
 def euler_to_quat(phi: Array, theta: Array, psi: Array) -> Array:
