@@ -35,6 +35,9 @@ __all__ = [
     "is_jax",
     "is_tracer",
     "materialize",
+    "matvec",
+    "dot",
+    "matvec_columns",
     "stack",
     "check_array",
     "require_jax",
@@ -98,6 +101,34 @@ def stack(xp: Any, items: Any) -> Any:
     if xp is np:
         return np.array(items)
     return xp.stack(items)
+
+
+def matvec(M: Any, v: Any) -> Any:
+    """M v for a small matrix: a BLAS matvec on numpy (the pinned rounding), a sum of columns on JAX, so that
+    under vmap it is elementwise over the batch instead of a batched dot of tiny matrices."""
+    xp = namespace(M, v)
+    return M @ v if xp is np else matvec_columns(xp, M, v)
+
+
+def dot(a: Any, b: Any) -> Any:
+    """a . b of two small vectors: BLAS on numpy (the pinned rounding), a sum of products on JAX (elementwise
+    under vmap, not a batched dot)."""
+    xp = namespace(a, b)
+    if xp is np:
+        return a @ b
+    out = a[0] * b[0]
+    for j in range(1, a.shape[0]):
+        out = out + a[j] * b[j]
+    return out
+
+
+def matvec_columns(xp: Any, M: Any, v: Any) -> Any:
+    """M v for a small M, written as a sum of columns (elementwise under vmap)."""
+    n = M.shape[1]
+    out = M[:, 0] * v[0]
+    for j in range(1, n):
+        out = out + M[:, j] * v[j]
+    return out
 
 
 def materialize(xp: Any, x: Any) -> Any:

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from sixdof.dynamics.backend import check_array, namespace
+from sixdof.dynamics.backend import check_array, matvec, matvec_columns, namespace
 from sixdof.dynamics.rotations import cross, quat_derivative, quat_normalize, quat_to_rotmat, skew
 
 Array = Any
@@ -142,26 +142,10 @@ def coriolis_times(M: Array, nu: Array) -> Array:
     """C(nu) nu of :func:`coriolis_from_mass` without forming C: with [a; b] = sym(M) nu (Fossen Theorem 3.2),
     ``C(nu) nu = [nu_2 x a; nu_1 x a + nu_2 x b]`` [N, N m]."""
     xp = namespace(M, nu)
-    ab = _matvec6(xp, 0.5 * (M + M.T), nu)
+    ab = matvec_columns(xp, 0.5 * (M + M.T), nu)
     a, b = ab[:3], ab[3:]
     v, w = nu[:3], nu[3:]
     return xp.concatenate([cross(w, a), cross(v, a) + cross(w, b)])
-
-
-def matvec(M: Array, v: Array) -> Array:
-    """M v for a small matrix: a BLAS matvec on numpy (the pinned rounding), a sum of columns on JAX, so that
-    under vmap it is elementwise over the batch instead of a batched dot of tiny matrices."""
-    xp = namespace(M, v)
-    return M @ v if xp is np else _matvec6(xp, M, v)
-
-
-def _matvec6(xp: Any, M: Array, v: Array) -> Array:
-    """M v for a small M, written as a sum of columns (elementwise under vmap)."""
-    n = M.shape[1]
-    out = M[:, 0] * v[0]
-    for j in range(1, n):
-        out = out + M[:, j] * v[j]
-    return out
 
 
 def restoring_forces(q: Array, W: Array, B: Array, r_g: Array, r_b: Array) -> Array:
@@ -219,8 +203,8 @@ def marine_derivative(
         nu_dot = M_inv @ rhs
     else:  # written out: under vmap every term is elementwise over the batch (no batched 6x6 matrices)
         rhs = (tau - coriolis_times(M_RB, nu) - coriolis_times(M_A, nu_r) - damping - g_eta
-               + _matvec6(xp, M_A, nu_c_dot))
-        nu_dot = _matvec6(xp, M_inv, rhs)
+               + matvec_columns(xp, M_A, nu_c_dot))
+        nu_dot = matvec_columns(xp, M_inv, rhs)
     p_dot = matvec(quat_to_rotmat(q), nu[:3])
     q_dot = quat_derivative(q, nu[3:])
     return xp.concatenate([p_dot, q_dot, nu_dot])

@@ -56,7 +56,7 @@ from typing import Any, Mapping, NamedTuple
 import numpy as np
 
 from sixdof.dynamics import marine
-from sixdof.dynamics.backend import check_array, namespace
+from sixdof.dynamics.backend import check_array, matvec, namespace
 from sixdof.dynamics.effects import make_effects
 from sixdof.dynamics.marine_effects import (
     ROV_EFFECTS,
@@ -404,15 +404,15 @@ def _derivative_consts(x: Array, tau: Array, c: ROVConstants, v_c: Array, a_c: A
     v_cb_dot = rot_t(a_c) - cross(nu2, v_cb)
     nu_r1 = nu1 - v_cb
     nu_r = xp.concatenate([nu_r1, nu2])
-    ab = marine.matvec(c.M_RB, nu)
+    ab = matvec(c.M_RB, nu)
     c_rb = xp.concatenate([cross(nu2, ab[0:3]), cross(nu1, ab[0:3]) + cross(nu2, ab[3:6])])
-    ab = marine.matvec(c.M_A, nu_r)
+    ab = matvec(c.M_A, nu_r)
     c_a = xp.concatenate([cross(nu2, ab[0:3]), cross(nu_r1, ab[0:3]) + cross(nu2, ab[3:6])])
     damping = (c.d_lin + c.d_quad * xp.abs(nu_r)) * nu_r
     down = rot_t(xp.asarray([0.0, 0.0, 1.0], dtype=x.dtype))
     g_eta = -xp.concatenate([(c.W - c.B) * down, cross(c.r_g, c.W * down) - cross(c.r_b, c.B * down)])
-    cur = marine.matvec(c.M_A[:, 0:3], v_cb_dot)  # M_A nu_c_dot (angular part of nu_c is zero)
-    nu_dot = marine.matvec(c.M_inv, tau - c_rb - c_a - damping - g_eta + cur)
+    cur = matvec(c.M_A[:, 0:3], v_cb_dot)  # M_A nu_c_dot (angular part of nu_c is zero)
+    nu_dot = matvec(c.M_inv, tau - c_rb - c_a - damping - g_eta + cur)
     e_nu2 = e @ nu2 if xp is np else e[0] * nu2[0] + e[1] * nu2[1] + e[2] * nu2[2]  # JAX: no reduction (1.03x)
     q_dot = 0.5 * xp.concatenate([-e_nu2[None], w * nu2 + cross(e, nu2)])
     return xp.concatenate([rot(nu1), q_dot, nu_dot])
@@ -515,7 +515,7 @@ def rov_step(
     c = rov_constants(params, xp) if consts is None else consts
 
     def wrench(f: Array) -> Array:  # B_T f; under JAX a sum of columns, not a batched dot (ROV env at N = 4096: 1.04x)
-        return marine.matvec(c.B_T, thruster_forces(f, params, c))
+        return matvec(c.B_T, thruster_forces(f, params, c))
 
     tau = wrench(u)  # zero-order hold over the step (or the wrench at t)
     args = (tau, c, with_current_offset(v_c_n, params), a_c_n)

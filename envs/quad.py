@@ -15,7 +15,7 @@ import numpy as np
 from sixdof.dynamics import quadcopter as qd
 from sixdof.dynamics.actuators import ActuatorParams, ActuatorState, actuator_init
 from sixdof.dynamics.actuators import actuator_stage_outputs, check_actuator_sampling, stage_mean
-from sixdof.dynamics.backend import Array, namespace, stack
+from sixdof.dynamics.backend import Array, matvec, namespace, stack
 from sixdof.dynamics.battery import BatteryParams, battery_step, crazyflie_battery, iris_battery
 from sixdof.dynamics.disturbances.wind import (
     WIND_NOISE_SIZE,
@@ -161,6 +161,7 @@ class QuadTask:
     action_size = 4
     obs_size = OBS_SIZE
     info_keys = INFO_KEYS
+    constants_field = "wind_matrices"  # the state field that :meth:`constants` rebuilds from the params (see Task)
     vehicle_derived = ("motor", "battery")  # rebuilt from the vehicle when only vehicle params are given
 
     def __init__(self, mode: str = "hover", vehicle: str = "crazyflie", control: str = "rotor_speeds",
@@ -234,7 +235,7 @@ class QuadTask:
             return pos, vel
         idx = xp.clip(s.wp_index, 0, N_WAYPOINTS - 1)
         onehot = (xp.arange(N_WAYPOINTS) == idx).astype(s.x.dtype)
-        return onehot @ s.waypoints, xp.zeros(3, dtype=s.x.dtype)
+        return matvec(s.waypoints.T, onehot), xp.zeros(3, dtype=s.x.dtype)  # no batched dot under vmap
 
     def _observe(self, s: QuadState, params: QuadTaskParams, est_noise: Array) -> Array:
         xp = namespace(s.x)
@@ -272,6 +273,10 @@ class QuadTask:
         return rotor_speeds_from_wrench(T, tau, v)
 
     # ---- Task API -----------------------------------------------------------------------------
+    def constants(self, params: QuadTaskParams, xp: Any) -> DrydenDiscretization:
+        """The turbulence filter's one-step matrices at the nominal airspeed and altitude: ``QuadState.wind_matrices``."""
+        return dryden_discretization(params.wind, params.dt)
+
     def reset(self, params: QuadTaskParams, normal: Array, uniform: Array) -> tuple[QuadState, Array]:
         xp = namespace(normal)
         smp = Samples(normal, uniform)
@@ -299,7 +304,7 @@ class QuadTask:
                        gyro=xp.zeros(3), p_meas=xp.zeros(3), waypoints=waypoints, wp_index=xp.asarray(0, dtype=xp.int32),
                        track_phase=track_phase, prev_action=xp.zeros(4), time=xp.asarray(0.0),
                        soc=xp.zeros((), dtype=normal.dtype) + params.battery_soc0,
-                       wind_matrices=dryden_discretization(params.wind, params.dt))
+                       wind_matrices=self.constants(params, xp))
         target, target_vel = self._reference(s0, params, 0.0)
         p0 = target + params.start_offset * sym[0:3]
         v0 = target_vel + params.start_speed * sym[3:6]
@@ -343,7 +348,7 @@ class QuadTask:
         # sensors
         R = quat_to_rotmat(x[6:10])
         accel_world = (x[3:6] - s.x[3:6]) / dt
-        f_body = R.T @ (accel_world + xp.asarray([0.0, 0.0, params.vehicle.gravity]))
+        f_body = matvec(R.T, accel_world + xp.asarray([0.0, 0.0, params.vehicle.gravity]))
         noise_on = 1.0 if params.sensor_noise else 0.0
         imu_s, imu_m, _ = imu_step(s.imu, x[10:13], f_body, params.imu, dt, n_imu * noise_on, u_imu)
         pos_s, p_m, _ = position_step(s.position, x[0:3], params.position, dt, n_pos * noise_on, u_pos)
