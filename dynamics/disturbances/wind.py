@@ -58,7 +58,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sixdof.dynamics.backend import Array, check_array, namespace, stack
+from sixdof.dynamics.backend import Array, check_array, matvec, namespace, stack
 from sixdof.dynamics.disturbances.base import DisturbanceFunctions, check_dt, check_noise
 from sixdof.dynamics.params import array_field, params_dataclass, static_field
 
@@ -304,8 +304,9 @@ def wind_step(
         matrices = dryden_discretization(params, dt, airspeed, altitude)
     else:
         check_dt(dt)
-    z = matrices.Phi @ state.z + matrices.S @ noise
-    return WindState(z=z, turbulence=matrices.C @ z)
+    # matvec: BLAS on numpy; on JAX a sum of columns, elementwise under vmap (no (N, 5) x (5, 5) matmul calls)
+    z = matvec(matrices.Phi, state.z) + matvec(matrices.S, noise)
+    return WindState(z=z, turbulence=matvec(matrices.C, z))
 
 
 def mean_wind(params: WindParams) -> Array:
@@ -350,7 +351,7 @@ def wind_velocity(state: WindState, params: WindParams, t: Any, R_turb_to_world:
         R = _turbulence_rotation(xp, params)
     else:
         R = check_array("R_turb_to_world", R_turb_to_world, (3, 3))
-    return mean_wind(params) + R @ state.turbulence + gust_velocity(params, t)
+    return mean_wind(params) + matvec(R, state.turbulence) + gust_velocity(params, t)
 
 
 def dryden_psd(omega: Any, sigma: Any, L: Any, V: Any, component: str) -> np.ndarray:
