@@ -36,7 +36,6 @@ __all__ = [
     "is_tracer",
     "materialize",
     "matvec",
-    "dot",
     "matvec_columns",
     "stack",
     "check_array",
@@ -108,18 +107,6 @@ def matvec(M: Any, v: Any) -> Any:
     under vmap it is elementwise over the batch instead of a batched dot of tiny matrices."""
     xp = namespace(M, v)
     return M @ v if xp is np else matvec_columns(xp, M, v)
-
-
-def dot(a: Any, b: Any) -> Any:
-    """a . b of two small vectors: BLAS on numpy (the pinned rounding), a sum of products on JAX (elementwise
-    under vmap, not a batched dot)."""
-    xp = namespace(a, b)
-    if xp is np:
-        return a @ b
-    out = a[0] * b[0]
-    for j in range(1, a.shape[0]):
-        out = out + a[j] * b[j]
-    return out
 
 
 def matvec_columns(xp: Any, M: Any, v: Any) -> Any:

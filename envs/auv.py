@@ -41,7 +41,7 @@ from sixdof.dynamics import auv as av
 from sixdof.dynamics import marine
 from sixdof.dynamics.actuators import ActuatorParams, ActuatorState, actuator_init
 from sixdof.dynamics.actuators import actuator_stage_outputs, check_actuator_sampling, stage_mean
-from sixdof.dynamics.backend import dot, matvec, namespace, stack
+from sixdof.dynamics.backend import namespace, stack
 from sixdof.dynamics.disturbances.current import (
     CURRENT_NOISE_SIZE,
     CurrentParams,
@@ -477,8 +477,8 @@ class AUVTask:
         xp = namespace(p, waypoints)
         idx = xp.clip(wp_index, 0, N_WAYPOINTS - 1)
         onehot = (xp.arange(N_WAYPOINTS) == idx).astype(p.dtype)
-        prev = matvec(waypoints[:-1].T, onehot)  # matvec: no batched dot under vmap
-        active = matvec(waypoints[1:].T, onehot)
+        prev = onehot @ waypoints[:-1]
+        active = onehot @ waypoints[1:]
         return prev, active, xp.arctan2(active[1] - p[1], active[0] - p[0])
 
     # ---- Task API -----------------------------------------------------------------------------
@@ -534,7 +534,7 @@ class AUVTask:
         cur_s, v_c = episode_current_reset(params, V_mean, beta_mean, n_cur)
         v_c = with_current_offset(v_c, params.vehicle)  # the total current (truth), incl. the current_ned effect
         R = quat_to_rotmat(q0)
-        nu0 = xp.concatenate([stack(xp, [params.cruise_speed + 0.0 * z0, 0.0 * z0, 0.0 * z0]) + matvec(R.T, v_c), xp.zeros(3)])
+        nu0 = xp.concatenate([stack(xp, [params.cruise_speed + 0.0 * z0, 0.0 * z0, 0.0 * z0]) + R.T @ v_c, xp.zeros(3)])
         x0 = xp.concatenate([start, q0, nu0])
         act = actuator_init(params.actuator, stack(xp, [0.0 * z0, 0.0 * z0, params.cruise_rpm + 0.0 * z0]))
         eul = quat_to_euler(q0)
@@ -588,7 +588,7 @@ class AUVTask:
             # fin and propeller lag outputs at the RK4 stage times (exact), or the end value held
             act, u_act, u_mid, u_end = actuator_stage_outputs(act, cmd, params.actuator, h, params.actuator_sampling)
             v_c = v_c0 + a_c * ((j + 0.5) * h)  # current at the substep midpoint (the model adds current_ned)
-            u_r = x[7] - dot(quat_to_rotmat(x[3:7])[:, 0], with_current_offset(v_c, veh))  # surge through the water
+            u_r = x[7] - quat_to_rotmat(x[3:7])[:, 0] @ with_current_offset(v_c, veh)  # surge through the water
             # stages: the current from the substep's start, linear in time over it (at the RK4 stage times);
             # the scheme before: the midpoint current held
             x = av.auv_step(x, u_act, veh, h, v_c0 + a_c * (j * h) if stages else v_c, a_c, consts=consts,
@@ -600,8 +600,8 @@ class AUVTask:
         power = e_step / dt
         # sensors
         R0, R1 = quat_to_rotmat(s.x[3:7]), quat_to_rotmat(x[3:7])
-        accel_n = (matvec(R1, x[7:10]) - matvec(R0, s.x[7:10])) / dt
-        f_body = matvec(R1.T, accel_n - xp.asarray([0.0, 0.0, marine.GRAVITY]))
+        accel_n = (R1 @ x[7:10] - R0 @ s.x[7:10]) / dt
+        f_body = R1.T @ (accel_n - xp.asarray([0.0, 0.0, marine.GRAVITY]))
         eul = quat_to_euler(x[3:7])
         att_m = eul[0:2] + params.attitude_noise_std * n_att
         imu_s, imu_m, imu_v = imu_step(s.imu, x[10:13], f_body, params.imu, dt, n_imu, u_imu)

@@ -37,7 +37,7 @@ from sixdof.dynamics import marine
 from sixdof.dynamics import rov as rv
 from sixdof.dynamics.actuators import ActuatorParams, ActuatorState, actuator_init
 from sixdof.dynamics.actuators import actuator_stage_outputs, check_actuator_sampling, stage_mean
-from sixdof.dynamics.backend import matvec, namespace, stack
+from sixdof.dynamics.backend import namespace, stack
 from sixdof.dynamics.disturbances.current import (
     CURRENT_NOISE_SIZE,
     CurrentParams,
@@ -412,7 +412,7 @@ class ROVTask:
         v_c = with_current_offset(v_c, params.vehicle)  # the total current (truth), incl. the current_ned effect
         # first measurements: the sensors' steady values at rest (noise-free), held until the first samples
         R = quat_to_rotmat(q0)
-        f0 = -matvec(R.T, xp.asarray([0.0, 0.0, marine.GRAVITY]))
+        f0 = -R.T @ xp.asarray([0.0, 0.0, marine.GRAVITY])
         psi0 = quat_to_euler(q0)[2]
         meas = xp.concatenate([p0, p0[2:3], nu0[0:3], nu0[3:6], f0, psi0[None]])
         thr = actuator_init(params.thruster, xp.zeros(N_THR))
@@ -470,8 +470,8 @@ class ROVTask:
         xs = xp.where(xp.isfinite(x), x, 0.0)
         qs = xp.where(xp.sum(xs[3:7] * xs[3:7]) > 0.5, xs[3:7], xp.asarray([1.0, 0.0, 0.0, 0.0], dtype=x.dtype))
         R0, R1 = quat_to_rotmat(s.x[3:7]), quat_to_rotmat(qs)
-        accel_n = (matvec(R1, xs[7:10]) - matvec(R0, s.x[7:10])) / dt
-        f_body = matvec(R1.T, accel_n - xp.asarray([0.0, 0.0, marine.GRAVITY]))
+        accel_n = (R1 @ xs[7:10] - R0 @ s.x[7:10]) / dt
+        f_body = R1.T @ (accel_n - xp.asarray([0.0, 0.0, marine.GRAVITY]))
         f_body = xp.where(xp.isfinite(f_body), f_body, 0.0)
         imu_s, imu_m, imu_v = imu_step(s.imu, xs[10:13], f_body, params.imu, dt, n_imu, u_imu)
         usbl_s, p_m, p_v = position_step(s.usbl, xs[0:3], params.usbl, dt, n_usbl, u_usbl)

@@ -1,6 +1,6 @@
-"""The forms rewritten for XLA's fusion (``backend.materialize``, ``backend.matvec`` / ``dot``,
+"""The forms rewritten for XLA's fusion (``backend.materialize``, ``backend.matvec``,
 ``rotations.quat_derivative`` on JAX, ``envs.common.wrap_angle``, ``magnetometer.mag_heading``) compute what
-their definitions say, and the vector envs' steps hold no batched dot of tiny matrices.
+their definitions say, and the quadcopter vector envs' steps hold no batched dot of tiny matrices.
 
 Each is checked against an independent formula (not the code it replaced): the quaternion product
 q ⊗ [0, omega], the complex argument of exp(i a), the angle between two complex numbers, and an explicit
@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from sixdof.dynamics.backend import dot, materialize, matvec
+from sixdof.dynamics.backend import materialize, matvec
 from sixdof.dynamics.rotations import quat_derivative
 from sixdof.dynamics.sensors.magnetometer import mag_heading
 from sixdof.envs.common import wrap_angle
@@ -94,16 +94,12 @@ def _loop_matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.array([sum(float(M[i, j]) * float(v[j]) for j in range(M.shape[1])) for i in range(M.shape[0])])
 
 
-def test_matvec_and_dot_are_blas_on_numpy_and_elementwise_on_jax():
+def test_matvec_is_blas_on_numpy_and_elementwise_on_jax():
     rng = np.random.default_rng(3)
     for shape in ((3, 3), (3, 4), (6, 6), (1, 3)):
         M, v = rng.normal(size=shape), rng.normal(size=shape[1])
         np.testing.assert_array_equal(matvec(M, v), M @ v)  # numpy: the BLAS product itself (pinned rounding)
         np.testing.assert_allclose(np.asarray(matvec(jnp.asarray(M), jnp.asarray(v))), _loop_matvec(M, v),
-                                   rtol=1e-13, atol=1e-14)
-        a, b = rng.normal(size=shape[1]), rng.normal(size=shape[1])
-        assert dot(a, b) == a @ b
-        np.testing.assert_allclose(float(dot(jnp.asarray(a), jnp.asarray(b))), _loop_matvec(a[None, :], b)[0],
                                    rtol=1e-13, atol=1e-14)
     Ms, vs = rng.normal(size=(5, 3, 3)), rng.normal(size=(5, 3))
     jaxpr = str(jax.make_jaxpr(jax.vmap(matvec))(jnp.asarray(Ms), jnp.asarray(vs)))
@@ -128,11 +124,11 @@ def _batched_dots(jaxpr) -> list[str]:
     return found
 
 
-@pytest.mark.parametrize("env_id", ["QuadHover-v0", "AUVWaypoint-v0", "ROVStationKeep-v0"])
-def test_vector_step_has_no_batched_dot_of_tiny_matrices(env_id):
+@pytest.mark.parametrize("env_id", ["QuadHover-v0", "QuadWaypoint-v0", "QuadTrack-v0"])
+def test_quad_vector_step_has_no_batched_dot_of_tiny_matrices(env_id):
     # A per-sub-env matrix times a per-sub-env vector under vmap becomes a batched dot_general, which XLA:CPU
-    # runs as a loop of 3x3 products (the quad's sensor rotation, waypoint selection and carried wind filter
-    # cost 1.16-1.20x of QuadHover's N = 4096 step that way); the envs write them as elementwise sums instead.
+    # runs as a loop of 3x3 products (the quad's sensor rotation, waypoint selection and carried wind filter);
+    # the quad task writes them as elementwise sums and shares the wind filter's matrices instead.
     import gymnasium as gym
 
     venv = gym.make_vec(env_id, num_envs=4)

@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sixdof.dynamics.backend import Array, check_array, matvec, namespace
+from sixdof.dynamics.backend import Array, check_array, namespace
 from sixdof.dynamics.params import array_field, params_dataclass, require_nonnegative
 from sixdof.dynamics.rotations import quat_to_euler, quat_to_rotmat
 from sixdof.dynamics.sensors.base import (
@@ -177,7 +177,7 @@ def mag_step(
     check_dt(dt)
     noise, uniform = check_samples(noise, MAG_NOISE_SIZE, uniform)
     xp = namespace(state, q, qt, params, dt, noise, uniform)
-    m_body = matvec(quat_to_rotmat(q).T, xp.asarray(params.field_world))
+    m_body = quat_to_rotmat(q).T @ xp.asarray(params.field_world)
     m = xp.asarray(params.soft_iron) @ m_body + params.hard_iron + params.noise_std * noise
     m = xp.clip(m, -xp.asarray(params.range_ut), xp.asarray(params.range_ut))
     eul = quat_to_euler(qt)
