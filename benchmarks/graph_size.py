@@ -25,11 +25,11 @@ Used by ``python -m sixdof.benchmarks.envs --graph``.
 from __future__ import annotations
 
 import re
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import jax
 
-__all__ = ["graph_size", "count_jaxpr_eqns", "hlo_stats"]
+__all__ = ["graph_size", "count_jaxpr_eqns", "iter_jaxpr_eqns", "hlo_stats"]
 
 # ``%name = TYPE opcode(...)``: the opcode is the first `` word(`` after the `` = ``
 _OPCODE = re.compile(r" ([a-z][a-z0-9_\-]*)\(")
@@ -66,16 +66,19 @@ def _unwrap(jaxpr: Any) -> Any:
     return jaxpr
 
 
-def count_jaxpr_eqns(jaxpr: Any) -> int:
-    """Equations of a (closed) jaxpr including, recursively, those of every sub-jaxpr in its equations' params."""
+def iter_jaxpr_eqns(jaxpr: Any) -> Iterator[Any]:
+    """Every equation of a (closed) jaxpr and, recursively, of every sub-jaxpr in its equations' params."""
     jaxpr = getattr(jaxpr, "jaxpr", jaxpr)
-    n = 0
     for eqn in jaxpr.eqns:
-        n += 1
+        yield eqn
         for p in eqn.params.values():
             for sub in _subjaxprs(p):
-                n += count_jaxpr_eqns(sub)
-    return n
+                yield from iter_jaxpr_eqns(sub)
+
+
+def count_jaxpr_eqns(jaxpr: Any) -> int:
+    """Equations of a (closed) jaxpr including, recursively, those of every sub-jaxpr in its equations' params."""
+    return sum(1 for _ in iter_jaxpr_eqns(jaxpr))
 
 
 def hlo_stats(text: str) -> dict[str, int]:

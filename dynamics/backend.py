@@ -106,10 +106,10 @@ def matvec(M: Any, v: Any) -> Any:
     """M v for a small matrix: a BLAS matvec on numpy (the pinned rounding), a sum of columns on JAX, so that
     under vmap it is elementwise over the batch instead of a batched dot of tiny matrices."""
     xp = namespace(M, v)
-    return M @ v if xp is np else matvec_columns(xp, M, v)
+    return M @ v if xp is np else matvec_columns(M, v)
 
 
-def matvec_columns(xp: Any, M: Any, v: Any) -> Any:
+def matvec_columns(M: Any, v: Any) -> Any:
     """M v for a small M, written as a sum of columns (elementwise under vmap)."""
     n = M.shape[1]
     out = M[:, 0] * v[0]

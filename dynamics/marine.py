@@ -142,7 +142,7 @@ def coriolis_times(M: Array, nu: Array) -> Array:
     """C(nu) nu of :func:`coriolis_from_mass` without forming C: with [a; b] = sym(M) nu (Fossen Theorem 3.2),
     ``C(nu) nu = [nu_2 x a; nu_1 x a + nu_2 x b]`` [N, N m]."""
     xp = namespace(M, nu)
-    ab = matvec_columns(xp, 0.5 * (M + M.T), nu)
+    ab = matvec_columns(0.5 * (M + M.T), nu)
     a, b = ab[:3], ab[3:]
     v, w = nu[:3], nu[3:]
     return xp.concatenate([cross(w, a), cross(v, a) + cross(w, b)])
@@ -203,8 +203,8 @@ def marine_derivative(
         nu_dot = M_inv @ rhs
     else:  # written out: under vmap every term is elementwise over the batch (no batched 6x6 matrices)
         rhs = (tau - coriolis_times(M_RB, nu) - coriolis_times(M_A, nu_r) - damping - g_eta
-               + matvec_columns(xp, M_A, nu_c_dot))
-        nu_dot = matvec_columns(xp, M_inv, rhs)
+               + matvec_columns(M_A, nu_c_dot))
+        nu_dot = matvec_columns(M_inv, rhs)
     p_dot = matvec(quat_to_rotmat(q), nu[:3])
     q_dot = quat_derivative(q, nu[3:])
     return xp.concatenate([p_dot, q_dot, nu_dot])

@@ -22,6 +22,8 @@ from sixdof.envs.common import wrap_angle
 jax = pytest.importorskip("jax")
 jnp = jax.numpy
 
+from sixdof.benchmarks.graph_size import iter_jaxpr_eqns  # noqa: E402  (imports JAX)
+
 
 def _quat_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ⊗ b, [w, x, y, z]."""
@@ -111,17 +113,8 @@ def test_matvec_is_blas_on_numpy_and_elementwise_on_jax():
 
 def _batched_dots(jaxpr) -> list[str]:
     """dot_general equations with batch dimensions in a closed jaxpr and its sub-jaxprs (cond/scan/pjit)."""
-    found = []
-    for eqn in jaxpr.jaxpr.eqns if hasattr(jaxpr, "jaxpr") else jaxpr.eqns:
-        if eqn.primitive.name == "dot_general":
-            (_, _), (lhs_batch, _) = eqn.params["dimension_numbers"]
-            if lhs_batch:
-                found.append(str(eqn))
-        for p in eqn.params.values():
-            for sub in p if isinstance(p, (tuple, list)) else (p,):
-                if hasattr(sub, "eqns") or hasattr(getattr(sub, "jaxpr", None), "eqns"):
-                    found += _batched_dots(sub)
-    return found
+    return [str(eqn) for eqn in iter_jaxpr_eqns(jaxpr)
+            if eqn.primitive.name == "dot_general" and eqn.params["dimension_numbers"][1][0]]
 
 
 @pytest.mark.parametrize("env_id", ["QuadHover-v0", "QuadWaypoint-v0", "QuadTrack-v0"])
