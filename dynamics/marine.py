@@ -254,7 +254,11 @@ def make_state(
 
 def fori(n: int, body: Any, carry: Any, xp: Any) -> Any:
     """``for j in range(n): carry = body(j, carry)``; a ``lax.fori_loop`` under JAX (one traced body, so a
-    jitted step compiles the body once instead of ``n`` unrolled copies)."""
+    jitted step compiles the body once instead of ``n`` unrolled copies), except for ``n == 1``: one call, no
+    loop (under ``vmap`` a loop moves every carried value's batch axis to the front and keeps XLA from fusing
+    across it)."""
+    if n == 1:
+        return body(0, carry)
     if xp is not np:
         import jax
 
