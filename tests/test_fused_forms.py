@@ -132,3 +132,45 @@ def test_quad_vector_step_has_no_batched_dot_of_tiny_matrices(env_id):
                                    u._limit_dev).jaxpr
     assert _batched_dots(jaxpr) == []
     venv.close()
+
+
+def _loops(jaxpr) -> list[str]:
+    return [str(eqn)[:80] for eqn in iter_jaxpr_eqns(jaxpr) if eqn.primitive.name in ("while", "scan")]
+
+
+def test_fori_runs_a_one_trip_loop_as_one_call_and_longer_loops_as_a_fori_loop():
+    from sixdof.dynamics import marine
+
+    def body(j, c):
+        return c * 1.5 + j
+
+    x = jnp.arange(3.0)
+    for n in (1, 3):
+        expected = x
+        for j in range(n):
+            expected = body(j, expected)
+        assert np.allclose(np.asarray(marine.fori(n, body, x, jnp)), np.asarray(expected), rtol=1e-6)
+        assert np.allclose(marine.fori(n, body, np.arange(3.0), np), np.asarray(expected), rtol=1e-6)
+        jaxpr = jax.make_jaxpr(lambda y, n=n: marine.fori(n, body, y, jnp))(x)
+        assert len(_loops(jaxpr)) == (0 if n == 1 else 1)
+
+
+def test_auv_step_traces_its_rk4_stages_without_a_loop():
+    # under vmap a loop moves every carried value's batch axis to the front; the AUV's four stages are traced
+    # as copies (A/B 1.07x-1.17x at N = 1024 / 4096), as the ROV's are
+    from sixdof.dynamics import auv as av
+    from sixdof.dynamics import rov as rv
+
+    p = av.AUVParams()
+    from sixdof.dynamics.marine import make_state
+
+    x = jnp.asarray(make_state(nu=(1.5, 0.0, 0.0, 0.0, 0.0, 0.0)))
+    u = jnp.zeros(av.CONTROL_SIZE)
+    xs = jnp.stack([x, x])
+    us = jnp.stack([u, u])
+    step = jax.vmap(lambda x, u: av.auv_step(x, u, p, 0.1, check=False, u_mid=u, u_end=u))
+    assert _loops(jax.make_jaxpr(step)(xs, us)) == []
+    rp = rv.ROVParams()
+    ru = jnp.zeros((2, rv.CONTROL_SIZE))
+    rstep = jax.vmap(lambda x, u: rv.rov_step(x, u, rp, 0.1, check=False, u_mid=u, u_end=u))
+    assert _loops(jax.make_jaxpr(rstep)(xs, ru)) == []
