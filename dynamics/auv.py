@@ -770,10 +770,6 @@ def auv_step(
             mid, end = (u_mid, params, v0 + a_c_n * (0.5 * h), a_c_n, c), (u_end, params, v0 + a_c_n * h, a_c_n, c)
         elif varying is not None:
             mid, end = (u_mid, params, v_c, a_c_n, c), (u_end, params, v_c, a_c_n, c)
-        # the four stages traced as copies, as the ROV's (dynamics/rov.py): AUVDepth-v0 1.07x / 1.17x and
-        # AUVWaypoint-v0 1.07x / 1.08x the steps/s at N = 4096 / 1024 (in-process A/B, 15 rounds; with
-        # marine.fori's one-trip loop dropped as well)
-        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, args, xp, finite_guard, mid, end,
-                                                 unroll_stages=True))
+        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, args, xp, finite_guard, mid, end))
 
-    return sub(0, x) if substeps == 1 else marine.fori(int(substeps), sub, x, xp)
+    return marine.fori(int(substeps), sub, x, xp)

@@ -273,10 +273,15 @@ _RK4_B = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)  # and weights
 
 
 def rk4(f: Any, x: Array, h: Any, args: tuple, xp: Any, finite_guard: bool = False,
-        args_mid: tuple | None = None, args_end: tuple | None = None, unroll_stages: bool = False) -> Array:
-    """One classical RK4 step ``x + h sum_i b_i k_i`` of ``x_dot = f(x, *args)`` (args held), written as a
-    loop over the four stages (:func:`fori`: JAX traces the derivative once instead of four times), or with
-    ``unroll_stages`` as four traced copies (no XLA loop between the stages, at a longer compile).
+        args_mid: tuple | None = None, args_end: tuple | None = None, unroll_stages: bool = True) -> Array:
+    """One classical RK4 step ``x + h sum_i b_i k_i`` of ``x_dot = f(x, *args)`` (args held), its four stages
+    traced as copies (default ``unroll_stages``: no XLA loop between them, at a longer compile), or with
+    ``unroll_stages=False`` as a loop over them (:func:`fori`: JAX traces the derivative once).
+
+    The copies: the vector ROV env ran 1.06x-1.22x the steps/s of the loop at N = 4096 over five in-process A/B
+    runs (median 1.10x; N = 1024 1.27x, N = 64 0.87x / 1.10x, single env 1.02x) for 1.2 s more compile
+    (gym.make + first step, cache off: 4.3 -> 5.5 s); AUVDepth-v0 1.07x / 1.17x and AUVWaypoint-v0 1.07x / 1.08x
+    at N = 4096 / 1024 (15 rounds, with :func:`fori`'s one-trip loop dropped as well).
 
     ``args_mid`` / ``args_end``: the arguments at t + h/2 (stages 2, 3) and t + h (stage 4) for inputs that vary
     over the step, as in :func:`sixdof.dynamics.integrators.rk4_step` (4th order for a smooth input); under JAX

@@ -524,11 +524,7 @@ def rov_step(
         mid, end = (wrench(varying[0]),) + args[1:], (wrench(varying[1]),) + args[1:]
     h = dt / substeps
 
-    # the four stages traced as copies (not a loop): the ROV env at N = 4096 ran 1.06x-1.22x the steps/s over
-    # five in-process A/B runs (median 1.10x; N = 1024 1.27x, N = 64 0.87x / 1.10x, single env 1.02x) for
-    # 1.2 s more compile (gym.make + first step, cache off: 4.3 -> 5.5 s); the AUV does the same (dynamics/auv.py)
     def sub(j: Any, y: Array) -> Array:
-        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, args, xp, args_mid=mid, args_end=end,
-                                                 unroll_stages=True))
+        return marine.normalize_state(marine.rk4(_derivative_consts, y, h, args, xp, args_mid=mid, args_end=end))
 
-    return sub(0, x) if substeps == 1 else marine.fori(int(substeps), sub, x, xp)
+    return marine.fori(int(substeps), sub, x, xp)

@@ -155,15 +155,14 @@ def test_fori_runs_a_one_trip_loop_as_one_call_and_longer_loops_as_a_fori_loop()
         assert len(_loops(jaxpr)) == (0 if n == 1 else 1)
 
 
-def test_auv_step_traces_its_rk4_stages_without_a_loop():
-    # under vmap a loop moves every carried value's batch axis to the front; the AUV's four stages are traced
-    # as copies (A/B 1.07x-1.17x at N = 1024 / 4096), as the ROV's are
+def test_auv_and_rov_steps_trace_their_rk4_stages_without_a_loop():
+    # under vmap a loop moves every carried value's batch axis to the front; the AUV's and ROV's four stages
+    # are traced as copies (AUV A/B 1.07x-1.17x at N = 1024 / 4096)
     from sixdof.dynamics import auv as av
     from sixdof.dynamics import rov as rv
-
-    p = av.AUVParams()
     from sixdof.dynamics.marine import make_state
 
+    p = av.AUVParams()
     x = jnp.asarray(make_state(nu=(1.5, 0.0, 0.0, 0.0, 0.0, 0.0)))
     u = jnp.zeros(av.CONTROL_SIZE)
     xs = jnp.stack([x, x])

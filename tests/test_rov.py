@@ -475,7 +475,8 @@ def test_default_parameters_match_sources():
 
 
 def test_marine_rk4_unrolled_stages_equal_the_stage_loop_on_jax():
-    """``marine.rk4(unroll_stages=True)`` (the ROV's JAX step) traces the same four stages as the loop."""
+    """``marine.rk4`` with its stages traced as copies (the default, the AUV's and ROV's JAX steps) equals the
+    stage loop (``unroll_stages=False``)."""
     A = jnp.asarray(np.random.default_rng(0).normal(size=(5, 5)))
 
     def f(x, u):
@@ -483,7 +484,7 @@ def test_marine_rk4_unrolled_stages_equal_the_stage_loop_on_jax():
 
     x0, u0, u1 = jnp.arange(5.0) * 0.1, jnp.ones(5), 2.0 * jnp.ones(5)
     for kw in ({}, {"args_mid": (u1,), "args_end": (u1,)}):
-        loop = jax.jit(lambda x: marine.rk4(f, x, 0.05, (u0,), jnp, **kw))(x0)
+        loop = jax.jit(lambda x: marine.rk4(f, x, 0.05, (u0,), jnp, unroll_stages=False, **kw))(x0)
         copies = jax.jit(lambda x: marine.rk4(f, x, 0.05, (u0,), jnp, unroll_stages=True, **kw))(x0)
         np.testing.assert_allclose(copies, loop, rtol=1e-13, atol=1e-14)
         assert not np.allclose(loop, x0)
