@@ -296,7 +296,7 @@ def rk4(f: Any, x: Array, h: Any, args: tuple, xp: Any, finite_guard: bool = Fal
     def stage_args(i: Any) -> tuple:
         if mid is args and end is args:
             return args
-        if xp is np:
+        if isinstance(i, int):  # numpy, or the stages traced as copies: pick the arguments, no select
             return args if i == 0 else (end if i == 3 else mid)
         return tuple(a0 if (am is a0 and ae is a0) else xp.where(i == 0, a0, xp.where(i == 3, ae, am))
                      for a0, am, ae in zip(args, mid, end))

@@ -69,6 +69,7 @@ from sixdof.dynamics.params import array_field, params_dataclass, require_positi
 from sixdof.dynamics.rotations import cross
 
 Array = Any
+Vec = Any  # a sequence of scalars (the components of a small vector)
 
 __all__ = [
     "STATE_SIZE",
@@ -380,42 +381,83 @@ def command_to_thrust(command: Array, params: ROVParams, exponent: float = 1.0) 
 def _derivative_consts(x: Array, tau: Array, c: ROVConstants, v_c: Array, a_c: Array) -> Array:
     """State derivative for the body wrench ``tau`` [N, N m] (thrust already allocated) and the total NED
     current v_c [m/s], a_c [m/s^2]: Fossen 2021 eq. 10.1 with 3.63, 6.43, 4.6 and 10.11, the same terms as
-    :func:`sixdof.dynamics.marine.marine_derivative`, written with vector operations and M^-1 precomputed.
-
-    Rotations use R(q) v = v + 2 w (e x v) + 2 e x (e x v) for q = [w, e]; C(nu) nu of Fossen's Theorem 3.2
-    is [nu_2 x a; nu_1 x a + nu_2 x b] with [a; b] = M nu. The cross products are ``rotations.cross`` (by
-    components), not index-array products ``a[[1, 2, 0]] * b[[2, 0, 1]] - ...``: under JAX those are gathers,
-    which XLA does not fuse (the vmapped ROV step at N = 4096 ran 2.9x slower with them, the same values).
-    """
+    :func:`sixdof.dynamics.marine.marine_derivative`, with M^-1 precomputed (:func:`_derivative_components`
+    on the components of the vectors)."""
     xp = namespace(x, tau)
-    w, e = x[3], x[4:7]
-    nu = x[7:13]
-    nu1, nu2 = nu[0:3], nu[3:6]
+    if xp is np:
+        out = _derivative_components(x.tolist(), tau.tolist(), c, v_c.tolist(), a_c.tolist(), _matvec_blas,
+                                     _dot_blas)
+        return np.array(out, dtype=np.result_type(x, tau, c.M_inv))
+    return xp.stack(_derivative_components([x[i] for i in range(13)], [tau[i] for i in range(6)], c,
+                                           [v_c[i] for i in range(3)], [a_c[i] for i in range(3)],
+                                           _matvec_written_out, _dot_written_out))
 
-    def rot(u: Array) -> Array:  # R(q) u (body -> NED)
-        t = cross(e, u)
-        return u + 2.0 * (w * t + cross(e, t))
 
-    def rot_t(u: Array) -> Array:  # R(q)^T u (NED -> body)
-        t = cross(e, u)
-        return u + 2.0 * (cross(e, t) - w * t)
+def _matvec_blas(M: Array, v: Vec) -> list:  # numpy: the BLAS rounding the pinned trajectories were written with
+    return (M @ np.array(v)).tolist()
 
+
+def _dot_blas(a: Vec, b: Vec) -> Any:
+    return float(np.array(a) @ np.array(b))
+
+
+def _matvec_written_out(M: Any, v: Vec) -> list:  # JAX: row sums, elementwise over a vmapped batch
+    return [sum((M[i][j] * v[j] for j in range(1, len(v))), M[i][0] * v[0]) for i in range(len(M))]
+
+
+def _dot_written_out(a: Vec, b: Vec) -> Any:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a: Vec, b: Vec) -> tuple:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _derivative_components(s: Vec, tau: Vec, c: ROVConstants, v_c: Vec, a_c: Vec, matvec_: Any,
+                           dot: Any) -> list:
+    """:func:`_derivative_consts` on components: ``s`` (13), ``tau`` (6), ``v_c``, ``a_c`` (3) sequences of
+    scalars (Python floats on numpy, 0-d or batched arrays on JAX); ``matvec_(M, v)`` / ``dot(a, b)`` for the
+    (6, 6) constants. Returns the 13 components of x_dot.
+
+    Written on components because under ``vmap`` each one is then a contiguous vector over the batch: the
+    vector form's 3- and 6-vector ``concatenate`` fusions recomputed their producers per element of the
+    row-major (batch, 6) result (ROVStationKeep-v0 vector step 1.06x-1.13x at N = 4096, in-process A/B).
+    Rotations use R(q) v = v + 2 w (e x v) + 2 e x (e x v) for q = [w, e]; C(nu) nu of Fossen's Theorem 3.2
+    is [nu_2 x a; nu_1 x a + nu_2 x b] with [a; b] = M nu. ``M_A`` is diagonal (:func:`marine.mass_matrices`
+    of the (6,) added masses), so M_A v is its diagonal times v: the same values as the full product."""
+    w, e = s[3], s[4:7]
+    nu1, nu2 = s[7:10], s[10:13]
+
+    def rot(u: Vec) -> list:  # R(q) u (body -> NED)
+        t = _cross(e, u)
+        et = _cross(e, t)
+        return [u[i] + 2.0 * (w * t[i] + et[i]) for i in range(3)]
+
+    def rot_t(u: Vec) -> list:  # R(q)^T u (NED -> body)
+        t = _cross(e, u)
+        et = _cross(e, t)
+        return [u[i] + 2.0 * (et[i] - w * t[i]) for i in range(3)]
+
+    m_a = [c.M_A[i][i] for i in range(6)]
     v_cb = rot_t(v_c)
-    v_cb_dot = rot_t(a_c) - cross(nu2, v_cb)
-    nu_r1 = nu1 - v_cb
-    nu_r = xp.concatenate([nu_r1, nu2])
-    ab = matvec(c.M_RB, nu)
-    c_rb = xp.concatenate([cross(nu2, ab[0:3]), cross(nu1, ab[0:3]) + cross(nu2, ab[3:6])])
-    ab = matvec(c.M_A, nu_r)
-    c_a = xp.concatenate([cross(nu2, ab[0:3]), cross(nu_r1, ab[0:3]) + cross(nu2, ab[3:6])])
-    damping = (c.d_lin + c.d_quad * xp.abs(nu_r)) * nu_r
-    down = rot_t(xp.asarray([0.0, 0.0, 1.0], dtype=x.dtype))
-    g_eta = -xp.concatenate([(c.W - c.B) * down, cross(c.r_g, c.W * down) - cross(c.r_b, c.B * down)])
-    cur = matvec(c.M_A[:, 0:3], v_cb_dot)  # M_A nu_c_dot (angular part of nu_c is zero)
-    nu_dot = matvec(c.M_inv, tau - c_rb - c_a - damping - g_eta + cur)
-    e_nu2 = e @ nu2 if xp is np else e[0] * nu2[0] + e[1] * nu2[1] + e[2] * nu2[2]  # JAX: no reduction (1.03x)
-    q_dot = 0.5 * xp.concatenate([-e_nu2[None], w * nu2 + cross(e, nu2)])
-    return xp.concatenate([rot(nu1), q_dot, nu_dot])
+    v_cb_dot = [a - b for a, b in zip(rot_t(a_c), _cross(nu2, v_cb))]
+    nu_r1 = [a - b for a, b in zip(nu1, v_cb)]
+    nu_r = nu_r1 + list(nu2)
+    ab = matvec_(c.M_RB, list(nu1) + list(nu2))
+    c_rb = list(_cross(nu2, ab[0:3])) + [p + q for p, q in zip(_cross(nu1, ab[0:3]), _cross(nu2, ab[3:6]))]
+    ab = [m_a[i] * nu_r[i] for i in range(6)]
+    c_a = list(_cross(nu2, ab[0:3])) + [p + q for p, q in zip(_cross(nu_r1, ab[0:3]), _cross(nu2, ab[3:6]))]
+    damping = [(c.d_lin[i] + c.d_quad[i] * abs(nu_r[i])) * nu_r[i] for i in range(6)]
+    down = rot_t((0.0, 0.0, 1.0))
+    r_g, r_b = [c.r_g[i] for i in range(3)], [c.r_b[i] for i in range(3)]
+    moment = [p - q for p, q in zip(_cross(r_g, [c.W * d for d in down]), _cross(r_b, [c.B * d for d in down]))]
+    g_eta = [-((c.W - c.B) * d) for d in down] + [-m for m in moment]
+    cur = [m_a[i] * v_cb_dot[i] for i in range(3)]  # M_A nu_c_dot (angular part of nu_c is zero)
+    rhs = [tau[i] - c_rb[i] - c_a[i] - damping[i] - g_eta[i] + (cur[i] if i < 3 else 0.0) for i in range(6)]
+    nu_dot = matvec_(c.M_inv, rhs)
+    e_x_nu2 = _cross(e, nu2)
+    q_dot = [0.5 * -dot(e, nu2)] + [0.5 * (w * nu2[i] + e_x_nu2[i]) for i in range(3)]
+    return rot(nu1) + q_dot + list(nu_dot)
 
 
 def _check_inputs(x: Array, u: Array, v_c_n: Array | None, a_c_n: Array | None,
@@ -514,7 +556,7 @@ def rov_step(
     xp = namespace(x, u, params, v_c_n, a_c_n)
     c = rov_constants(params, xp) if consts is None else consts
 
-    def wrench(f: Array) -> Array:  # B_T f; under JAX a sum of columns, not a batched dot (ROV env at N = 4096: 1.04x)
+    def wrench(f: Array) -> Any:  # B_T f; under JAX a sum of columns, not a batched dot (ROV env at N = 4096: 1.04x)
         return matvec(c.B_T, thruster_forces(f, params, c))
 
     tau = wrench(u)  # zero-order hold over the step (or the wrench at t)
