@@ -30,7 +30,6 @@ if HAS_JAX:  # the numpy backend draws from np_random and needs only check_noise
     import jax
     import jax.numpy as jnp
     from jax import lax
-    from jax.extend.random import threefry_2x32
 
 __all__ = ["NOISE_STREAMS", "check_noise_stream", "reset_draws", "step_draws"]
 
@@ -50,10 +49,31 @@ def _float_dtype() -> Any:
     return jax.dtypes.canonicalize_dtype(jnp.float64)
 
 
+# Threefry-2x32 (Salmon et al. 2011, Table 4 and Sec. 3.1): rotation constants of the 8 rounds of a cycle, and
+# the key-schedule parity constant C240
+_THREEFRY_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+_THREEFRY_PARITY = 0x1BD11BDA
+
+
 def _hash(key: Any, first: Any, second: Any) -> Any:
     """Both words of Threefry-2x32(key, (first[i], second[i])) for every i: (2 m,) uint32, the m first words
-    of the outputs then the m second words."""
-    return threefry_2x32((key[0], key[1]), jnp.concatenate([first, second]))
+    of the outputs then the m second words.
+
+    The 20 rounds and 5 key injections written out, bit for bit what ``jax.extend.random.threefry_2x32``
+    returns (tests/test_noise.py, with Random123's known answer). On the CPU, JAX lowers its Threefry
+    primitive as a rolled 5-trip loop (to save compile time); under ``vmap`` that loop copies its carried words
+    every trip and keeps XLA from fusing the hash with the float conversion. Written out, the QuadHover-v0
+    vector env ran 1.16x (N = 4096) and 1.08x (N = 1024) the steps/s (in-process A/B, 13 rounds)."""
+    k0, k1 = key[0].astype(jnp.uint32), key[1].astype(jnp.uint32)
+    ks = (k0, k1, k0 ^ k1 ^ np.uint32(_THREEFRY_PARITY))
+    x0, x1 = first + ks[0], second + ks[1]
+    for i in range(5):  # 5 x 4 rounds, a key injection after each 4
+        for r in _THREEFRY_ROTATIONS[i % 2]:
+            x0 = x0 + x1
+            x1 = x0 ^ ((x1 << np.uint32(r)) | (x1 >> np.uint32(32 - r)))
+        x0 = x0 + ks[(i + 1) % 3]
+        x1 = x1 + ks[(i + 2) % 3] + np.uint32(i + 1)
+    return jnp.concatenate([x0, x1])
 
 
 def _units(key: Any, offset: int, counter: Any, n: int, dtype: Any) -> Any:

@@ -23,6 +23,33 @@ def test_split_stream_is_jax_random_split_normal_uniform():
         np.testing.assert_array_equal(uniform, jax.random.uniform(ku, (3,)))
 
 
+# Random123's known answers for Threefry-2x32 with 20 rounds (kat_vectors: key, counter -> output)
+RANDOM123_THREEFRY2X32_20 = (
+    ((0x00000000, 0x00000000), (0x00000000, 0x00000000), (0x6B200159, 0x99BA4EFE)),
+    ((0xFFFFFFFF, 0xFFFFFFFF), (0xFFFFFFFF, 0xFFFFFFFF), (0x1CB996FC, 0xBB002BE7)),
+    ((0x13198A2E, 0x03707344), (0x243F6A88, 0x85A308D3), (0xC4923A9C, 0x483DF7A0)),
+)
+
+
+def test_counter_hash_is_threefry_2x32_bit_for_bit_and_traces_no_loop():
+    from jax.extend.random import threefry_2x32
+
+    for key, counter, want in RANDOM123_THREEFRY2X32_20:
+        got = noise._hash(jnp.asarray(key, jnp.uint32), jnp.asarray(counter[:1], jnp.uint32),
+                          jnp.asarray(counter[1:], jnp.uint32))
+        assert [int(v) for v in got] == list(want)
+    rng = np.random.default_rng(5)
+    for m in (1, 2, 7, 64):
+        key, first, second = (jnp.asarray(rng.integers(0, 2**32, n, dtype=np.uint64).astype(np.uint32))
+                              for n in (2, m, m))
+        np.testing.assert_array_equal(noise._hash(key, first, second),
+                                      threefry_2x32((key[0], key[1]), jnp.concatenate([first, second])))
+    jaxpr = jax.make_jaxpr(jax.vmap(noise._hash, in_axes=(0, 0, 0)))(
+        jnp.zeros((4, 2), jnp.uint32), jnp.zeros((4, 3), jnp.uint32), jnp.zeros((4, 3), jnp.uint32))
+    names = {e.primitive.name for e in jaxpr.jaxpr.eqns}
+    assert not names & {"while", "scan", "threefry2x32"}, names
+
+
 def _counter_samples(n_keys: int, n_steps: int, n_normal: int, n_uniform: int):
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(n_keys))
     steps = jnp.arange(n_steps)
