@@ -421,7 +421,8 @@ def _derivative_components(s: Vec, tau: Vec, c: ROVConstants, v_c: Vec, a_c: Vec
 
     Written on components because under ``vmap`` each one is then a contiguous vector over the batch: the
     vector form's 3- and 6-vector ``concatenate`` fusions recomputed their producers per element of the
-    row-major (batch, 6) result (ROVStationKeep-v0 vector step 1.06x-1.13x at N = 4096, in-process A/B).
+    row-major (batch, 6) result (ROVStationKeep-v0 vector step against that form, in-process A/B: 1.01x-1.05x
+    at N = 4096 in four runs, 1.07x-1.10x at N = 1024).
     Rotations use R(q) v = v + 2 w (e x v) + 2 e x (e x v) for q = [w, e]; C(nu) nu of Fossen's Theorem 3.2
     is [nu_2 x a; nu_1 x a + nu_2 x b] with [a; b] = M nu. ``M_A`` is diagonal (:func:`marine.mass_matrices`
     of the (6,) added masses), so M_A v is its diagonal times v: the same values as the full product."""
@@ -543,9 +544,9 @@ def rov_step(
 
     Effects of ``params.effects`` act as in :func:`rov_derivative`. The constants (:func:`rov_constants`,
     or ``consts``) and the thrust wrench are computed once and reused in every stage and substep; under JAX
-    the substeps and the RK4 stages are ``lax.fori_loop``s. The quaternion is renormalised after each step.
-    ``check=False`` skips the input validation (for callers such as the envs that detect divergence
-    themselves). ``DEFAULT_DT`` = 0.02 s is the recommended step.
+    the substeps are a ``lax.fori_loop`` (:func:`marine.fori`) and the RK4 stages traced as copies. The
+    quaternion is renormalised after each step. ``check=False`` skips the input validation (for callers such as
+    the envs that detect divergence themselves). ``DEFAULT_DT`` = 0.02 s is the recommended step.
     """
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise ValueError(f"substeps must be an int >= 1, got {substeps!r}")
@@ -556,7 +557,7 @@ def rov_step(
     xp = namespace(x, u, params, v_c_n, a_c_n)
     c = rov_constants(params, xp) if consts is None else consts
 
-    def wrench(f: Array) -> Any:  # B_T f; under JAX a sum of columns, not a batched dot (ROV env at N = 4096: 1.04x)
+    def wrench(f: Array) -> Array:  # B_T f; under JAX a sum of columns, not a batched dot (ROV env at N = 4096: 1.04x)
         return matvec(c.B_T, thruster_forces(f, params, c))
 
     tau = wrench(u)  # zero-order hold over the step (or the wrench at t)
