@@ -22,6 +22,7 @@ from sixdof.dynamics.backend import Array, namespace, stack
 
 __all__ = [
     "cross",
+    "cross_components",
     "skew",
     "quat_multiply",
     "quat_conjugate",
@@ -49,8 +50,12 @@ def cross(a: Array, b: Array) -> Array:
         a0, a1, a2 = a.tolist()
         b0, b1, b2 = b.tolist()
         return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-    xp = namespace(a, b)
-    return stack(xp, [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    return stack(namespace(a, b), list(cross_components(a, b)))
+
+
+def cross_components(a: Array, b: Array) -> tuple:
+    """a x b on components: ``a``, ``b`` sequences of 3 scalars (or of batched arrays); returns the 3 components."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 _F64, _VEC3 = np.dtype(np.float64), (3,)

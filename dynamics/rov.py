@@ -66,7 +66,8 @@ from sixdof.dynamics.marine_effects import (
     with_current_offset,
 )
 from sixdof.dynamics.params import array_field, params_dataclass, require_positive, require_spd
-from sixdof.dynamics.rotations import cross
+from sixdof.dynamics.rotations import cross, quat_derivative_components
+from sixdof.dynamics.rotations import cross_components as _cross
 
 Array = Any
 Vec = Any  # a sequence of scalars (the components of a small vector)
@@ -385,39 +386,25 @@ def _derivative_consts(x: Array, tau: Array, c: ROVConstants, v_c: Array, a_c: A
     on the components of the vectors)."""
     xp = namespace(x, tau)
     if xp is np:
-        out = _derivative_components(x.tolist(), tau.tolist(), c, v_c.tolist(), a_c.tolist(), _matvec_blas,
-                                     _dot_blas)
+        out = _derivative_components(x.tolist(), tau.tolist(), c, v_c.tolist(), a_c.tolist(), _matvec_blas)
         return np.array(out, dtype=np.result_type(x, tau, c.M_inv))
     return xp.stack(_derivative_components([x[i] for i in range(13)], [tau[i] for i in range(6)], c,
                                            [v_c[i] for i in range(3)], [a_c[i] for i in range(3)],
-                                           _matvec_written_out, _dot_written_out))
+                                           _matvec_written_out))
 
 
 def _matvec_blas(M: Array, v: Vec) -> list:  # numpy: the BLAS rounding the pinned trajectories were written with
     return (M @ np.array(v)).tolist()
 
 
-def _dot_blas(a: Vec, b: Vec) -> Any:
-    return float(np.array(a) @ np.array(b))
-
-
 def _matvec_written_out(M: Any, v: Vec) -> list:  # JAX: row sums, elementwise over a vmapped batch
     return [sum((M[i][j] * v[j] for j in range(1, len(v))), M[i][0] * v[0]) for i in range(len(M))]
 
 
-def _dot_written_out(a: Vec, b: Vec) -> Any:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
-def _cross(a: Vec, b: Vec) -> tuple:
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _derivative_components(s: Vec, tau: Vec, c: ROVConstants, v_c: Vec, a_c: Vec, matvec_: Any,
-                           dot: Any) -> list:
+def _derivative_components(s: Vec, tau: Vec, c: ROVConstants, v_c: Vec, a_c: Vec, matvec_: Any) -> list:
     """:func:`_derivative_consts` on components: ``s`` (13), ``tau`` (6), ``v_c``, ``a_c`` (3) sequences of
-    scalars (Python floats on numpy, 0-d or batched arrays on JAX); ``matvec_(M, v)`` / ``dot(a, b)`` for the
-    (6, 6) constants. Returns the 13 components of x_dot.
+    scalars (Python floats on numpy, 0-d or batched arrays on JAX); ``matvec_(M, v)`` for the (6, 6)
+    constants. Returns the 13 components of x_dot.
 
     Written on components because under ``vmap`` each one is then a contiguous vector over the batch: the
     vector form's 3- and 6-vector ``concatenate`` fusions recomputed their producers per element of the
@@ -456,9 +443,7 @@ def _derivative_components(s: Vec, tau: Vec, c: ROVConstants, v_c: Vec, a_c: Vec
     cur = [m_a[i] * v_cb_dot[i] for i in range(3)]  # M_A nu_c_dot (angular part of nu_c is zero)
     rhs = [tau[i] - c_rb[i] - c_a[i] - damping[i] - g_eta[i] + (cur[i] if i < 3 else 0.0) for i in range(6)]
     nu_dot = matvec_(c.M_inv, rhs)
-    e_x_nu2 = _cross(e, nu2)
-    q_dot = [0.5 * -dot(e, nu2)] + [0.5 * (w * nu2[i] + e_x_nu2[i]) for i in range(3)]
-    return rot(nu1) + q_dot + list(nu_dot)
+    return rot(nu1) + list(quat_derivative_components(s[3:7], nu2)) + list(nu_dot)
 
 
 def _check_inputs(x: Array, u: Array, v_c_n: Array | None, a_c_n: Array | None,
