@@ -150,3 +150,24 @@ def test_each_stream_gives_the_same_trajectory_for_the_same_seed_and_a_vector_su
     for _ in range(20):
         vobs.append(venv.step(np.zeros((2, 4), np.float32))[0])
     np.testing.assert_allclose(np.stack(vobs)[:, 1], run(5), atol=1e-5)
+
+
+def test_float32_erf_inv_is_as_accurate_as_xla_erf_inv():
+    from jax import lax
+    from scipy import special
+
+    # uniform grid on (-1, 1) plus the tails down to the clamp of _normals (nextafter(-1))
+    lo = np.nextafter(np.float32(-1.0), np.float32(1.0))
+    tails = 1.0 - np.logspace(-7.2, -1, 400)
+    x = np.concatenate([np.linspace(-0.999, 0.999, 20001), tails, -tails, [lo, -lo, 0.0]]).astype(np.float32)
+    got = np.asarray(noise._erf_inv_float32(jnp.asarray(x)))
+    xla = np.asarray(lax.erf_inv(jnp.asarray(x)))
+    exact = special.erfinv(x.astype(np.float64))
+    assert got.dtype == np.float32 and np.all(np.isfinite(got))
+
+    def rel(v):
+        return np.abs(v - exact) / np.maximum(np.abs(exact), 1e-3)
+
+    assert rel(got).max() < 5e-7  # Giles' single-precision bound, a few float32 ulps
+    assert rel(got).max() <= rel(xla).max()  # XLA's log1p(-x^2) loses digits near |x| -> 1 (5.7e-6 here)
+    np.testing.assert_array_equal(np.sign(got), np.sign(x))  # odd, zero at zero
