@@ -1,6 +1,7 @@
 """The forms rewritten for XLA's fusion (``backend.materialize``, ``backend.matvec``,
 ``rotations.quat_derivative`` on JAX, ``envs.common.wrap_angle``, ``magnetometer.mag_heading``) compute what
-their definitions say, and the quadcopter vector envs' steps hold no batched dot of tiny matrices.
+their definitions say, the quadcopter vector envs' steps hold no batched dot of tiny matrices, and the ROV's
+M^-1 product (``rov._matvec_dot``) is one unbatched dot under vmap with the row sums' values.
 
 Each is checked against an independent formula (not the code it replaced): the quaternion product
 q ⊗ [0, omega], the complex argument of exp(i a), the angle between two complex numbers, and an explicit
@@ -173,3 +174,17 @@ def test_auv_and_rov_steps_trace_their_rk4_stages_without_a_loop():
     ru = jnp.zeros((2, rv.CONTROL_SIZE))
     rstep = jax.vmap(lambda x, u: rv.rov_step(x, u, rp, 0.1, check=False, u_mid=u, u_end=u))
     assert _loops(jax.make_jaxpr(rstep)(xs, ru)) == []
+
+
+def test_rov_inverse_product_is_one_dot_with_the_row_sums_values():
+    from sixdof.dynamics import rov as rv
+
+    rng = np.random.default_rng(8)
+    M, v = rng.normal(size=(6, 6)), rng.normal(size=6)
+    got = rv._matvec_dot(jnp.asarray(M), [jnp.asarray(x) for x in v])
+    np.testing.assert_allclose(np.asarray(jnp.stack(got)), _loop_matvec(M, v), rtol=1e-13, atol=1e-14)
+    # under vmap with a shared M: one unbatched dot_general (a matmul of the batch), no per-row recomputation
+    vs = jnp.asarray(rng.normal(size=(5, 6)))
+    jaxpr = jax.make_jaxpr(jax.vmap(lambda u: jnp.stack(rv._matvec_dot(jnp.asarray(M), [u[i] for i in range(6)]))))(vs)
+    dots = [e for e in iter_jaxpr_eqns(jaxpr.jaxpr) if e.primitive.name == "dot_general"]
+    assert len(dots) == 1 and not dots[0].params["dimension_numbers"][1][0]
