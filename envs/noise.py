@@ -112,7 +112,8 @@ def _erf_inv_float32(x: Any) -> Any:
     QuadHover-v0 vector step ran 1.09x (N = 4096) and 1.04x (N = 1024) in an in-process A/B (13 rounds)."""
     w = -jnp.log((np.float32(1.0) - x) * (np.float32(1.0) + x))
     central, tail = w - np.float32(2.5), jnp.sqrt(w) - np.float32(3.0)
-    p, q = np.float32(_GILES_CENTRAL[0]), np.float32(_GILES_TAIL[0])
+    p: Any = np.float32(_GILES_CENTRAL[0])
+    q: Any = np.float32(_GILES_TAIL[0])
     for a, b in zip(_GILES_CENTRAL[1:], _GILES_TAIL[1:]):
         p, q = np.float32(a) + p * central, np.float32(b) + q * tail
     return jnp.where(w < np.float32(5.0), p, q) * x
