@@ -386,7 +386,8 @@ def _derivative_consts(x: Array, tau: Array, c: ROVConstants, v_c: Array, a_c: A
     on the components of the vectors)."""
     xp = namespace(x, tau)
     if xp is np:
-        out = _derivative_components(x.tolist(), tau.tolist(), c, v_c.tolist(), a_c.tolist(), _matvec_blas)
+        out = _derivative_components(x.tolist(), tau.tolist(), c, v_c.tolist(), a_c.tolist(), _matvec_blas,
+                                     _matvec_blas)
         return np.array(out, dtype=np.result_type(x, tau, c.M_inv))
     return xp.stack(_derivative_components([x[i] for i in range(13)], [tau[i] for i in range(6)], c,
                                            [v_c[i] for i in range(3)], [a_c[i] for i in range(3)],
@@ -405,18 +406,19 @@ def _matvec_dot(M: Any, v: Vec) -> list:
     """JAX: M v as one dot of the stacked v. Used for M^-1 (rhs): as row sums, XLA:CPU made each of the six rows
     its own fusion that recomputed the whole right-hand side from the state (~710 instructions each, one HLO
     dump at N = 4096); the dot reads it once. In-process A/B against the row sums, ROVStationKeep-v0 vector
-    step: 1.12x / 1.04x at N = 4096 (two runs), 1.04x at N = 1024, 1.13x at N = 64, the single JAX env 1.14x,
-    and with ``randomize=`` (per-sub-env M^-1, a batched dot) 1.46x / 1.45x at N = 1024 / 4096."""
+    step: 1.12x, 1.04x and 1.03x at N = 4096 (three runs), 1.04x / 1.06x at N = 1024, 1.13x at N = 64, the
+    single JAX env 1.14x, and with ``randomize=`` (per-sub-env M^-1, a batched dot) 1.46x / 1.45x at
+    N = 1024 / 4096."""
     xp = namespace(M, *v)
     r = M @ xp.stack(list(v))
     return [r[i] for i in range(len(v))]
 
 
 def _derivative_components(s: Vec, tau: Vec, c: ROVConstants, v_c: Vec, a_c: Vec, matvec_: Any,
-                           inverse_matvec_: Any = None) -> list:
+                           inverse_matvec_: Any) -> list:
     """:func:`_derivative_consts` on components: ``s`` (13), ``tau`` (6), ``v_c``, ``a_c`` (3) sequences of
     scalars (Python floats on numpy, 0-d or batched arrays on JAX); ``matvec_(M, v)`` for M_RB nu and
-    ``inverse_matvec_`` (default ``matvec_``) for M^-1 rhs. Returns the 13 components of x_dot.
+    ``inverse_matvec_`` for M^-1 rhs. Returns the 13 components of x_dot.
 
     Written on components because under ``vmap`` each one is then a contiguous vector over the batch: the
     vector form's 3- and 6-vector ``concatenate`` fusions recomputed their producers per element of the
@@ -454,7 +456,7 @@ def _derivative_components(s: Vec, tau: Vec, c: ROVConstants, v_c: Vec, a_c: Vec
     g_eta = [-((c.W - c.B) * d) for d in down] + [-m for m in moment]
     cur = [m_a[i] * v_cb_dot[i] for i in range(3)]  # M_A nu_c_dot (angular part of nu_c is zero)
     rhs = [tau[i] - c_rb[i] - c_a[i] - damping[i] - g_eta[i] + (cur[i] if i < 3 else 0.0) for i in range(6)]
-    nu_dot = (matvec_ if inverse_matvec_ is None else inverse_matvec_)(c.M_inv, rhs)
+    nu_dot = inverse_matvec_(c.M_inv, rhs)
     return rot(nu1) + list(quat_derivative_components(s[3:7], nu2)) + list(nu_dot)
 
 
