@@ -15,7 +15,8 @@ al. 2011, "Parallel random numbers: as easy as 1, 2, 3", SC11).
   (one word per hash; sixdof's stream before the counter stream, which the trajectories pinned in
   ``tests/data`` were recorded with).
 
-Under ``vmap`` over the keys (the vector env) a sub-env draws exactly what a single env with its key draws.
+The vector env draws a step for all its sub-envs at once (:func:`step_draws_batch`, component-major); a
+sub-env draws exactly what a single env with its key draws, as it does under ``vmap`` over the keys.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ if HAS_JAX:  # the numpy backend draws from np_random and needs only check_noise
     import jax.numpy as jnp
     from jax import lax
 
-__all__ = ["NOISE_STREAMS", "check_noise_stream", "reset_draws", "step_draws"]
+__all__ = ["NOISE_STREAMS", "check_noise_stream", "reset_draws", "step_draws", "step_draws_batch"]
 
 NOISE_STREAMS = ("counter", "split")
 _RESET_OFFSET = 2**30  # first word of the reset draws' counters (a step's never reaches it)
@@ -78,13 +79,17 @@ def _hash(key: Any, first: Any, second: Any) -> Any:
 
 def _units(key: Any, offset: int, counter: Any, n: int, dtype: Any) -> Any:
     """``n`` uniforms in [0, 1) of ``dtype`` from the counters ``(offset + j, counter)``: float32 from 23 bits of
-    one word, float64 from 52 bits of a word pair (as jax.random.uniform builds its floats)."""
+    one word, float64 from 52 bits of a word pair (as jax.random.uniform builds its floats).
+
+    One env: ``key`` (2,) and ``counter`` a scalar give (n,). A batch laid out component-major: ``key`` (2, 1, N)
+    and ``counter`` (1, N) give (n, N), column i what ``key[:, 0, i]`` and ``counter[0, i]`` give alone."""
+    batch = jnp.shape(counter)[1:]  # () for one env's scalar counter
     if n == 0:
-        return jnp.zeros(0, dtype)
+        return jnp.zeros((0,) + batch, dtype)
     wide = np.dtype(dtype).itemsize == 8
     m = n if wide else -(-n // 2)
-    first = lax.iota(jnp.uint32, m) + jnp.uint32(offset)
-    second = jnp.full((m,), counter, dtype=jnp.uint32)
+    first = jnp.reshape(lax.iota(jnp.uint32, m) + jnp.uint32(offset), (m,) + (1,) * len(batch))
+    second = jnp.broadcast_to(jnp.asarray(counter, dtype=jnp.uint32), (m,) + batch)
     words = _hash(key, first, second)
     if wide:
         bits = (words[:m].astype(jnp.uint64) << np.uint64(32)) | words[m:].astype(jnp.uint64)
@@ -158,3 +163,23 @@ def step_draws(stream: str, key: Any, t: Any, n_normal: int, n_uniform: int) -> 
         return _split_draws(key, n_normal, n_uniform)
     normal, uniform = _counter_draws(key, 0, jnp.asarray(t).astype(jnp.uint32), n_normal, n_uniform)
     return key, normal, uniform
+
+
+def step_draws_batch(stream: str, keys: Any, t: Any, n_normal: int, n_uniform: int) -> tuple[Any, Any, Any]:
+    """:func:`step_draws` for a batch, laid out component-major: ``keys`` (N, 2) and ``t`` (N,) give
+    ``(keys after the step (N, 2), normals (n_normal, N), uniforms (n_uniform, N))``; column i is what
+    ``step_draws(stream, keys[i], t[i], ...)`` gives, bit for bit (test).
+
+    The vector env draws this way, outside its vmap over the sub-envs: vmapped, the draws are (N, n) with n
+    (~30) the minor axis, which XLA:CPU vectorises poorly; on (n, N) every kernel runs along the sub-envs
+    (/tmp microbenchmark, 4096 x 29 float32: the erfinv 200 us against 528 us on (N, n)). In-process A/B
+    against the draws inside the vmap (13-15 rounds, steps/s): QuadHover-v0 1.12x and 1.02x at N = 4096, 1.11x
+    and 1.02x at N = 1024, 0.92x and 1.07x at N = 64; ROVStationKeep-v0 1.00x / 1.07x and AUVDepth-v0 1.01x /
+    0.93x (N = 4096 / 1024, one run each)."""
+    if stream == "split":
+        keys, normal, uniform = jax.vmap(lambda k: _split_draws(k, n_normal, n_uniform))(keys)
+        return keys, normal.T, uniform.T
+    rows = jnp.transpose(keys)[:, None, :]
+    counter = jnp.asarray(t).astype(jnp.uint32)[None, :]
+    normal, uniform = _counter_draws(rows, 0, counter, n_normal, n_uniform)
+    return keys, normal, uniform

@@ -43,7 +43,7 @@ from gymnasium import spaces
 
 from sixdof.dynamics.backend import HAS_JAX, namespace
 from sixdof.dynamics.effects import get_path, set_path
-from sixdof.envs.noise import check_noise_stream, reset_draws, step_draws
+from sixdof.envs.noise import check_noise_stream, reset_draws, step_draws, step_draws_batch
 from sixdof.envs.sharding import batch_mesh, batch_sharding, resolve_shards, shard_batched
 
 if HAS_JAX:
@@ -919,15 +919,17 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         return key, (self._strip_shared(state) if self._shared_params else state)
 
     def _step_one(self, params: Any) -> Callable:
-        """One sub-env's step ``(key, state, action) -> (key, state, out)`` (vmapped by the caller), on the
-        nominal ``params`` when the state carries none."""
+        """One sub-env's step ``(state, action, normal, uniform) -> (state, out)`` from its drawn samples
+        (vmapped by the caller), on the nominal ``params`` when the state carries none."""
+        core = self._core
         if not self._shared_params:
-            return lambda key, state, action: self._core.step_key(key, state, action, keep_on_divergence=False)
+            return lambda state, action, normal, uniform: core.step_samples(state, action, normal, uniform,
+                                                                             keep_on_divergence=False)
 
-        def step(key, state, action):
-            key, new_state, out = self._core.step_key(key, self._with_shared(state, params), action,
-                                                      keep_on_divergence=False)
-            return key, self._strip_shared(new_state), out
+        def step(state, action, normal, uniform):
+            new_state, out = core.step_samples(self._with_shared(state, params), action, normal, uniform,
+                                               keep_on_divergence=False)
+            return self._strip_shared(new_state), out
 
         return step
 
@@ -964,7 +966,10 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         ``limit`` (int32 scalar, :meth:`_limit_operand`) is the episode limit: an operand, not a constant, so
         vector envs that differ only in ``max_episode_steps`` share one compiled step.
         """
-        keys2, st2, out = jax.vmap(self._step_one(params))(keys, state, actions)
+        _, _, sn, su = self._core.sizes(params)
+        # drawn for the whole batch at once, component-major ((sn, N), (su, N)): see noise.step_draws_batch
+        keys2, normal, uniform = step_draws_batch(self._core.noise_stream, keys, state.t, sn, su)
+        st2, out = jax.vmap(self._step_one(params), in_axes=(0, 0, 1, 1))(state, actions, normal, uniform)
         st2 = st2._replace(task=self._keep_diverged(out["diverged"], state.task, st2.task))
         truncated = out["diverged"] | (st2.t >= limit)
         terminated = out["terminated"]
@@ -1039,7 +1044,10 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         if self._packed_state is None:
             raise RuntimeError("call reset() before step()")
         a = check_action(actions, self.task.action_size, self.num_envs)
-        a_dev = jnp.asarray(a) if self._batch_sharding is None else jax.device_put(a, self._batch_sharding)
+        # the numpy actions go to the jitted call as they are: jnp.asarray first dispatches its own XLA copy
+        # (lax.stage), 83 against 22 us per call at (4096, 4) float32 (/tmp microbenchmark); QuadHover-v0
+        # in-process A/B: 1.07x at N = 1, 1.08x at N = 64, 0.99x at N = 1024, 1.03x at N = 4096
+        a_dev = a if self._batch_sharding is None else jax.device_put(a, self._batch_sharding)
         self._keys, self._packed_state, self._needs_reset, packed = self._packed_step()(
             self._keys, self._packed_state, self._needs_reset, a_dev, self._params_packed, self._limit_dev
         )

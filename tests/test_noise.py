@@ -116,6 +116,23 @@ def test_counter_stream_vmapped_over_keys_equals_one_key_at_a_time():
             np.testing.assert_array_equal(b[i], o)
 
 
+@pytest.mark.parametrize("stream", ["counter", "split"])
+@pytest.mark.parametrize("n_normal, n_uniform", [(29, 3), (6, 0), (0, 4)])
+def test_batched_step_draws_are_one_key_at_a_time_laid_out_component_major(stream, n_normal, n_uniform):
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(7) + 40)
+    t = jnp.asarray([0, 1, 2, 5, 9, 1000, 2**20], dtype=jnp.int32)
+    for dtype in (jnp.float64, jnp.float32):  # float32: both words of a hash used (first words, then second)
+        with jax.enable_x64(dtype == jnp.float64):
+            new_keys, normal, uniform = noise.step_draws_batch(stream, keys, t, n_normal, n_uniform)
+            assert normal.shape == (n_normal, 7) and uniform.shape == (n_uniform, 7)
+            assert normal.dtype == uniform.dtype == np.dtype(dtype)
+            for i in range(7):
+                k, n1, u1 = noise.step_draws(stream, keys[i], t[i], n_normal, n_uniform)
+                np.testing.assert_array_equal(new_keys[i], k)
+                np.testing.assert_array_equal(normal[:, i], n1)
+                np.testing.assert_array_equal(uniform[:, i], u1)
+
+
 def test_unknown_noise_stream_is_refused_by_name():
     with pytest.raises(ValueError, match="'threefry'"):
         noise.check_noise_stream("threefry")
