@@ -11,13 +11,17 @@ os.environ.setdefault("JAX_ENABLE_X64", "1")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MPLBACKEND", "Agg")
 # The suite is dominated by XLA compiles of small graphs (cold cache: ~17 min on the 2-core machine with XLA's
-# defaults). Two XLA CPU flags make those compiles faster, measured on make_vec(id, 8) steps (x64, cache off):
+# defaults). Two XLA CPU flags make those compiles faster. Measured on make_vec(id, 8) steps (x64, cache off):
 # LLVM -O1 instead of -O3, compile 4.7 -> 4.0 s (QuadHover) and 7.3 -> 5.3 s (AUVDepth); then the legacy fusion
 # emitters (--xla_cpu_use_fusion_emitters=false), 3.7 -> 2.5 s (QuadHover), 4.5 -> 3.3 s (ROVStationKeep),
-# 5.1 -> 3.4 s (AUVDepth). Results stay within every test's tolerance (the pinned trajectories included). Users
-# get XLA's defaults: the legacy emitters ran the N = 4096 steps 4-22 % slower, so they are for tests only.
+# 5.1 -> 3.4 s (AUVDepth). LLVM -O0 instead of -O1 then: gym.make + make_vec(id, 8) + a first step of QuadHover
+# and AUVDepth 35.4 -> 22.0 s (x64, cache off), the whole suite with an empty cache 959 -> 805 s (one run each,
+# ``-n 2``), although -O0 runs a quad vector step at N = 256 at half the speed (125k against 243k steps/s), which
+# the long PPO test pays back in part (93 -> 108 s). Results stay within every test's tolerance (the pinned
+# trajectories included). Users get XLA's defaults: the legacy emitters ran the N = 4096 steps 4-22 % slower,
+# so these flags are for tests only.
 # Test processes and the CLI subprocesses they start inherit the flags; a flag the user set is kept.
-for _flag in ("--xla_backend_optimization_level=1", "--xla_cpu_use_fusion_emitters=false"):
+for _flag in ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false"):
     if _flag.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _flag).strip()
 
