@@ -659,7 +659,9 @@ def make_rollout(venv: "SixDofVectorEnv", policy_apply: Callable[[Any, Any, Any]
     on the device). It may instead return ``(actions, aux)``: ``aux`` (any pytree of (N, ...) arrays, e.g. the
     unclipped sample, its log-probability and a value estimate) is stacked into ``Rollout.aux``.
     Returns ``fn(carry, policy_params, key) -> (carry, Rollout)`` with ``carry`` a
-    :class:`VectorCarry` (``venv.carry`` after a reset) and ``key`` a JAX key split into one key per step.
+    :class:`VectorCarry` (``venv.carry`` after a reset) and ``key`` a JAX key split into one key per step
+    (``fn(carry, policy_params, key, constants)`` also takes the parameters' derived constants when the caller
+    holds them; by default they are computed from ``carry.params`` once per call).
     The result equals ``num_steps`` calls of ``venv.step`` with the same actions.
     """
     num_steps = int(num_steps)
@@ -676,14 +678,17 @@ def make_rollout(venv: "SixDofVectorEnv", policy_apply: Callable[[Any, Any, Any]
 
     limit = venv._limit_operand()
 
-    def run(carry, policy_params, key):
+    def run(carry, policy_params, key, constants=None):
+        if constants is None:  # once per call, not in every scanned step
+            constants = venv._step_constants(VectorCarry(*carry).params)
+
         def body(c, k):
             keys, state, needs, params = c
             obs = to_obs(state.obs)
             out = policy_apply(policy_params, obs, k)
             out, aux = out if isinstance(out, tuple) else (out, None)
             actions = jnp.clip(jnp.asarray(out, act_dtype), -1.0, 1.0)
-            keys, state, needs, packed = venv._device_step(keys, state, needs, actions, params, limit)
+            keys, state, needs, packed = venv._device_step(keys, state, needs, actions, params, limit, constants)
             return VectorCarry(keys, state, needs, params), (obs, actions, packed, aux)
 
         carry, (obs, actions, packed, aux) = jax.lax.scan(body, VectorCarry(*carry), jax.random.split(key, num_steps))
@@ -787,7 +792,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             mesh = batch_mesh(self.num_shards)
             self._batch_sharding = batch_sharding(mesh)
             vreset = shard_batched(vreset, mesh, (True, False), 2)
-            self._device_step = shard_batched(self._batched_step, mesh, (True, True, True, True, False, False), 4)
+            self._device_step = shard_batched(self._batched_step, mesh, (True, True, True, True, False, False, False),
+                                              4)
         key = _cache_key(task, self._core)
         if key is not None:  # the episode limit is an operand of the step: envs differing only in it share a compile
             key = ("vector", mode.value, self.num_shards) + key
@@ -827,11 +833,14 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         self._state_cache = state
 
     def _set_params_dev(self, params: Any) -> None:
-        packer = TreePacker(params, batch_ndim=0)
+        """The parameters the jitted step is passed, packed together with their derived constants
+        (:meth:`_step_constants`, computed here once per parameter set, not in every step)."""
+        operand = (params, self._step_constants(params))
+        packer = TreePacker(operand, batch_ndim=0)
         if packer != self._params_packer:
             self._params_packer, self._packed_step_fn = packer, None
         self._params_dev = params
-        self._params_packed = packer.pack(params)
+        self._params_packed = packer.pack(operand)
 
     def _packed_step(self) -> Any:
         """The jitted step on packed state and parameters (cached per task configuration and packing)."""
@@ -844,7 +853,9 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             device_step = self._device_step
 
             def packed_step(keys, state, needs_reset, actions, params, limit):
-                keys, st, needs_reset, out = device_step(keys, sp.unpack(state), needs_reset, actions, pp.unpack(params), limit)
+                params, constants = pp.unpack(params)
+                keys, st, needs_reset, out = device_step(keys, sp.unpack(state), needs_reset, actions, params, limit,
+                                                         constants)
                 return keys, sp.pack(st), needs_reset, out
 
             fn = jax.jit(packed_step, compiler_options=vector_compiler_options() or None)
@@ -908,26 +919,33 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         task_state = state.task._replace(**{field: None}) if field else state.task
         return state._replace(task=task_state, params=None)
 
-    def _with_shared(self, state: ShellState, params: Any) -> ShellState:
-        """``state`` as the task sees it: the nominal ``params`` and the constants rebuilt from them (once per
-        call, unbatched under vmap: the same values the reset computed)."""
-        return state._replace(task=state.task._replace(**self._shared_constants(params)), params=params)
+    def _step_constants(self, params: Any) -> Any:
+        """What the step needs besides ``params`` when the carry holds neither them nor their derived constants
+        (no randomisation): :meth:`_shared_constants` (e.g. the marine vehicles' M^-1, a 6x6 inverse), so that
+        the jitted step is passed them instead of rebuilding them (a LAPACK LU in every vector step); None
+        with randomisation (each sub-env carries its own)."""
+        return self._shared_constants(params) if self._shared_params else None
+
+    def _with_shared(self, state: ShellState, params: Any, constants: dict[str, Any]) -> ShellState:
+        """``state`` as the task sees it: the nominal ``params`` and their ``constants``
+        (:meth:`_step_constants`: the values the reset computed)."""
+        return state._replace(task=state.task._replace(**constants), params=params)
 
     def _reset_one(self, key: Any, params: Any) -> tuple[Any, ShellState]:
         """One sub-env's reset (vmapped by the callers); without randomisation the state carries no params."""
         key, state = self._core.reset_key(key, params)
         return key, (self._strip_shared(state) if self._shared_params else state)
 
-    def _step_one(self, params: Any) -> Callable:
+    def _step_one(self, params: Any, constants: Any) -> Callable:
         """One sub-env's step ``(state, action, normal, uniform) -> (state, out)`` from its drawn samples
-        (vmapped by the caller), on the nominal ``params`` when the state carries none."""
+        (vmapped by the caller), on the nominal ``params`` and their ``constants`` when the state carries none."""
         core = self._core
         if not self._shared_params:
             return lambda state, action, normal, uniform: core.step_samples(state, action, normal, uniform,
                                                                              keep_on_divergence=False)
 
         def step(state, action, normal, uniform):
-            new_state, out = core.step_samples(self._with_shared(state, params), action, normal, uniform,
+            new_state, out = core.step_samples(self._with_shared(state, params, constants), action, normal, uniform,
                                                keep_on_divergence=False)
             return self._strip_shared(new_state), out
 
@@ -958,18 +976,19 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         limit = self.max_episode_steps
         return jnp.asarray(_NO_LIMIT if limit is None else int(limit), dtype=jnp.int32)
 
-    def _batched_step(self, keys, state, needs_reset, actions, params, limit):
+    def _batched_step(self, keys, state, needs_reset, actions, params, limit, constants):
         """One jitted call for the whole batch: step all sub-envs, then reset the ones that need it.
 
         Resets touch only the sub-envs that ended (see :meth:`_reset_where`), so a batch whose episodes are
         all running pays nothing for them. The outputs are packed into one (N, K) array (one device transfer).
         ``limit`` (int32 scalar, :meth:`_limit_operand`) is the episode limit: an operand, not a constant, so
-        vector envs that differ only in ``max_episode_steps`` share one compiled step.
+        vector envs that differ only in ``max_episode_steps`` share one compiled step. ``constants`` are
+        :meth:`_step_constants` of ``params``, computed by the caller once per parameter set.
         """
         _, _, sn, su = self._core.sizes(params)
         # drawn for the whole batch at once, component-major ((sn, N), (su, N)): see noise.step_draws_batch
         keys2, normal, uniform = step_draws_batch(self._core.noise_stream, keys, state.t, sn, su)
-        st2, out = jax.vmap(self._step_one(params), in_axes=(0, 0, 1, 1))(state, actions, normal, uniform)
+        st2, out = jax.vmap(self._step_one(params, constants), in_axes=(0, 0, 1, 1))(state, actions, normal, uniform)
         st2 = st2._replace(task=self._keep_diverged(out["diverged"], state.task, st2.task))
         truncated = out["diverged"] | (st2.t >= limit)
         terminated = out["terminated"]
@@ -1136,7 +1155,9 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             run = make_rollout(self, policy_fn, num_steps)
 
             def packed_run(keys, state, needs_reset, params, policy_params, key):
-                carry, batch = run(VectorCarry(keys, sp.unpack(state), needs_reset, pp.unpack(params)), policy_params, key)
+                params, constants = pp.unpack(params)
+                carry, batch = run(VectorCarry(keys, sp.unpack(state), needs_reset, params), policy_params, key,
+                                   constants)
                 return carry.keys, sp.pack(carry.state), carry.needs_reset, batch
 
             fn = cache[(policy_fn, int(num_steps), sp, pp)] = jax.jit(packed_run,

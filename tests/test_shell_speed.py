@@ -217,7 +217,7 @@ def test_vector_step_state_has_the_reset_types(env_id):
     # the device step on the reset's own pytree (what an unpacked carry, N > PACK_STATE_MAX_ENVS, passes)
     keys, state = ve._reset_fn(ve._keys, ve._params_dev)
     out = jax.eval_shape(ve._device_step, keys, state, ve._needs_reset, jnp.asarray(acts), ve._params_dev,
-                         ve._limit_operand())
+                         ve._limit_operand(), ve._step_constants(ve._params_dev))
     assert _avals(tuple(out[:3])) == _avals((keys, state, ve._needs_reset))
     # and the packed carry the env's own step passes
     before = _avals((ve._keys, ve._packed_state, ve._needs_reset))
@@ -319,9 +319,11 @@ def test_vector_carry_holds_params_only_when_randomised():
 @pytest.mark.parametrize("env_id", ["ROVStationKeep-v0", "AUVDepth-v0"])
 def test_vector_carry_rebuilds_parameter_derived_constants(env_id):
     """Without randomisation the marine carry holds no per-sub-env copy of the episode constants (M, M^-1, ...;
-    the task's ``constants_field``): the step rebuilds them from the nominal params. The public ``state`` shows
-    them, equal to the single env's; sub-env i still equals the single env at seed + i. With randomisation the
-    constants stay per sub-env and follow each sub-env's parameters."""
+    the task's ``constants_field``): the step is passed them, computed once per parameter set, so its compiled
+    graph has no LAPACK call (M^-1 is not inverted again in every step), and new parameters set through the
+    carry bring their own constants. The public ``state`` shows them, equal to the single env's; sub-env i still
+    equals the single env at seed + i. With randomisation the constants stay per sub-env and follow each
+    sub-env's parameters."""
     n = 3
     venv = gym.make_vec(env_id, num_envs=n)
     obs, _ = venv.reset(seed=2)
@@ -342,6 +344,16 @@ def test_vector_carry_rebuilds_parameter_derived_constants(env_id):
     for a in act:
         np.testing.assert_allclose(venv.step(a)[0][1], env.step(a[1])[0], rtol=1e-5, atol=1e-5)
     assert u._state.task.consts is None
+    from sixdof.benchmarks.graph_size import hlo_stats
+
+    args = (u._keys, u._packed_state, u._needs_reset, jnp.asarray(act[0]), u._params_packed, u._limit_dev)
+    assert hlo_stats(u._packed_step().lower(*args).compile().as_text())["lapack_calls"] == 0
+    heavy = gym.make_vec(env_id, num_envs=n, params=set_param(u.params, "vehicle.mass", 1.5 * u.params.vehicle.mass))
+    heavy.reset(seed=4)
+    u.carry = heavy.unwrapped.carry  # keys, state, flags and the heavier vehicle's parameters
+    for a in act:
+        np.testing.assert_array_equal(venv.step(a)[0], heavy.step(a)[0])
+    heavy.close()
     rnd = gym.make_vec(env_id, num_envs=n, randomize={"vehicle.mass": 0.2})
     rnd.reset(seed=2)
     m_inv = np.asarray(rnd.unwrapped._state.task.consts.M_inv)
