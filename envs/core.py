@@ -47,8 +47,9 @@ class Task(Protocol):
 
     Optional: a task whose state caches parameter-derived terms (mass matrix inverses, ...) names that state
     field ``constants_field`` and rebuilds it with ``constants(params, xp)``. The native vector env then keeps
-    no per-sub-env copy of it when all sub-envs share the nominal parameters (no randomisation): it rebuilds
-    the field once per step from those parameters, instead of carrying (and copying) N identical copies.
+    no per-sub-env copy of it when all sub-envs share the nominal parameters (no randomisation): it computes
+    the field once per parameter set and passes it to its jitted step, instead of carrying (and copying) N
+    identical copies.
     """
 
     obs_size: int
