@@ -792,8 +792,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             mesh = batch_mesh(self.num_shards)
             self._batch_sharding = batch_sharding(mesh)
             vreset = shard_batched(vreset, mesh, (True, False), 2)
-            self._device_step = shard_batched(self._batched_step, mesh, (True, True, True, True, False, False, False),
-                                              4)
+            batched_in = (True, True, True, True, False, False, False)  # keys, state, flags, actions | params ...
+            self._device_step = shard_batched(self._batched_step, mesh, batched_in, 4)
         key = _cache_key(task, self._core)
         if key is not None:  # the episode limit is an operand of the step: envs differing only in it share a compile
             key = ("vector", mode.value, self.num_shards) + key
@@ -839,7 +839,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         packer = TreePacker(operand, batch_ndim=0)
         if packer != self._params_packer:
             self._params_packer, self._packed_step_fn = packer, None
-        self._params_dev = params
+        self._params_dev, self._constants_dev = operand
         self._params_packed = packer.pack(operand)
 
     def _packed_step(self) -> Any:
@@ -1121,7 +1121,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             return st
         n = self.num_envs
         full = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)),
-                                      (self._shared_constants(self._params_dev), self._params_dev))
+                                      (self._constants_dev, self._params_dev))
         return st._replace(task=st.task._replace(**full[0]), params=full[1])
 
     @property
