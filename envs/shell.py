@@ -309,6 +309,7 @@ class _Core:
 # ``config`` (the constructor arguments), the randomisation spec and the divergence reward; the step is
 # keyed by the state's structure as well. Parameter *values* are arguments, never baked in.
 _JIT_CACHE: dict[tuple, tuple[Any, Any]] = {}
+_NATIVE_CACHE: dict[tuple, Any] = {}  # backend="native": the compiled step per task configuration and packing
 
 
 def _cache_key(task: Any, core: "_Core") -> tuple | None:
@@ -333,13 +334,13 @@ def check_action(action: Any, size: int, batch: int | None = None) -> np.ndarray
     shape = (size,) if batch is None else (batch, size)
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape}, got {a.shape}: {action!r}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         if batch is None:
             raise ValueError(f"action contains non-finite values: {a.tolist()}")
         bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
         shown = ", ".join(f"{i}: {a[i].tolist()}" for i in bad[:8]) + (" ..." if len(bad) > 8 else "")
         raise ValueError(f"actions of sub-envs {bad.tolist()} contain non-finite values ({shown})")
-    return np.clip(a, -1.0, 1.0)
+    return np.minimum(np.maximum(a, -1.0), 1.0)  # = np.clip for finite a, without its Python-level wrappers
 
 
 # info entries that are flags (0/1 in the task's float info); the shells return them as numpy booleans
@@ -412,13 +413,21 @@ def coerce_params(task: Any, params: Any) -> Any:
     raise ValueError(f"params must be a {expected}, got {type(params).__name__}")
 
 
-def _resolve_backend(backend: str) -> str:
+def _resolve_backend(backend: str, native: bool = False) -> str:
+    """``native``: the single env also accepts ``"native"`` (the JAX step compiled to C, :mod:`.native`)."""
+    names = ("jax", "numpy", "native") if native else ("jax", "numpy")
     if backend == "auto":
         return "jax" if HAS_JAX else "numpy"
-    if backend not in ("jax", "numpy"):
-        raise ValueError(f"backend must be 'auto', 'jax' or 'numpy', got {backend!r}")
-    if backend == "jax" and not HAS_JAX:
-        raise ImportError("backend='jax' needs JAX: pip install 'sixdof[jax]'")
+    if backend not in names:
+        raise ValueError(f"backend must be 'auto', {', '.join(repr(n) for n in names[:-1])} or {names[-1]!r}, got {backend!r}")
+    if backend in ("jax", "native") and not HAS_JAX:
+        raise ImportError(f"backend={backend!r} needs JAX: pip install 'sixdof[jax]'")
+    if backend == "native":
+        from sixdof.envs.native import c_compiler
+
+        if c_compiler() is None:
+            raise RuntimeError("backend='native' needs a C compiler: none of $CC, cc, gcc found on PATH "
+                               "(install gcc, set $CC, or use backend='jax')")
     return backend
 
 
@@ -431,7 +440,8 @@ def _obs_space(task: Any, batch: int | None = None) -> spaces.Box:
 
 
 def _to_obs(obs: Any, space: spaces.Box) -> np.ndarray:
-    return np.clip(np.asarray(obs, dtype=np.float32), space.low, space.high)
+    # = np.clip (the step never returns NaN: a diverged step keeps its last valid observation)
+    return np.minimum(np.maximum(np.asarray(obs, dtype=np.float32), space.low), space.high)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -476,7 +486,7 @@ class SixDofEnv(gym.Env):
     ):
         self.task = task
         self.params = coerce_params(task, params)
-        self.backend = _resolve_backend(backend)
+        self.backend = _resolve_backend(backend, native=True)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, got {render_mode!r}")
         if render_mode == "human":
@@ -493,11 +503,12 @@ class SixDofEnv(gym.Env):
         self._flat: Any = None  # JAX backend: the shell state packed into one array per dtype (fast dispatch)
         self._packer: Any = None
         self._cache_key = _cache_key(task, self._core)
-        if self.backend == "jax":
+        if self.backend in ("jax", "native"):
             enable_compile_cache()
             cached = _JIT_CACHE.get(self._cache_key) if self._cache_key is not None else None
             self._reset_fn = cached[0] if cached else jax.jit(self._reset_flat)
             self._step_fn: Any = None  # built on the first reset, when the state's structure is known
+        self._native_reset: Any = None  # backend="native": the reset compiled to C (after the first reset)
 
     # The JAX path carries the whole shell state packed into one array per dtype (TreePacker: exact for the
     # int step counter, which ravel_pytree would have put into float32), so each step is a single jitted call
@@ -514,6 +525,8 @@ class SixDofEnv(gym.Env):
             cached = _JIT_CACHE.get(key)
             if cached is not None:
                 self._step_fn = cached[1]
+                if self.backend == "native":
+                    self._step_fn = self._native_step(key, self._step_fn)
                 return
         info_keys = tuple(self.task.info_keys)
 
@@ -534,6 +547,44 @@ class SixDofEnv(gym.Env):
         if key is not None:
             _JIT_CACHE[self._cache_key] = (self._reset_fn, None)  # type: ignore[index]  # guarded by the if above
             _JIT_CACHE[key] = (self._reset_fn, self._step_fn)
+        if self.backend == "native":
+            self._step_fn = self._native_step(key, self._step_fn)
+
+    def _native_reset_fn(self, params: Any) -> Any:
+        """The reset as compiled C returning (key, packed state, obs, truth); None when it does not translate
+        (the JAX reset then stays in use)."""
+        from sixdof.envs.jaxpr_c import UnsupportedPrimitive
+        from sixdof.envs.native import NativeFunction
+
+        key = None if self._cache_key is None else self._cache_key + ("native reset",)
+        cached = _NATIVE_CACHE.get(key) if key is not None else None
+        if cached is None:
+            task = self.task
+
+            def reset_out(k: Any, p: Any) -> Any:
+                k, flat, state = self._reset_flat(k, p)
+                return k, flat, state.obs, task.truth(state.task)
+
+            try:
+                cached = NativeFunction(reset_out, self._key, params)
+            except UnsupportedPrimitive as e:
+                gym.logger.warn(f"sixdof: backend='native' resets with JAX ({e})")
+                cached = False
+            if key is not None:
+                _NATIVE_CACHE[key] = cached
+        return cached.spawn() if isinstance(cached, NativeFunction) else None
+
+    def _native_step(self, key: tuple | None, jax_step: Any) -> Any:
+        """``jax_step`` traced and compiled to C (:class:`~sixdof.envs.native.NativeFunction`), once per key."""
+        from sixdof.envs.native import NativeFunction
+
+        cached = _NATIVE_CACHE.get(key) if key is not None else None
+        if cached is None:
+            example = (self._key, self._flat, np.zeros(self.task.action_size, np.float32))
+            cached = NativeFunction(jax_step, *example)
+            if key is not None:
+                _NATIVE_CACHE[key] = cached
+        return cached.spawn()
 
     # -- gymnasium API ---------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -542,14 +593,25 @@ class SixDofEnv(gym.Env):
         params = self.params
         if options and "params" in options:
             params = coerce_params(self.task, options["params"])
-        if self.backend == "jax":
+        if self.backend in ("jax", "native"):
             if seed is not None:
                 self._key = jax.random.PRNGKey(seed)
             elif self._key is None:
                 self._key = jax.random.PRNGKey(int(self.np_random.integers(2**31 - 1)))
+            if self._native_reset is not None:
+                self._key, self._flat, obs, truth = self._native_reset(self._key, params)
+                self._state = None
+                self._trajectory = []
+                if self.render_mode is not None:
+                    self._record()
+                return _to_obs(obs, self.observation_space), {"state": truth.astype(np.float64), "diverged": np.False_}
             self._key, self._flat, self._state = self._reset_fn(self._key, params)
+            if self.backend == "native":  # the native step runs on numpy arrays
+                self._key, self._flat = np.asarray(self._key), jax.tree_util.tree_map(np.asarray, self._flat)
             if self._step_fn is None:
                 self._make_step_fn(self._state)
+            if self.backend == "native":
+                self._native_reset = self._native_reset_fn(params)
         else:
             rn, ru, _, _ = self._core.sizes(params)
             self._state = self._core.reset_samples(
@@ -565,7 +627,7 @@ class SixDofEnv(gym.Env):
         if self._state is None and self._flat is None:
             raise RuntimeError("call reset() before step()")
         a = check_action(action, self.task.action_size)
-        if self.backend == "jax":
+        if self.backend in ("jax", "native"):
             self._key, self._flat, packed = self._step_fn(self._key, self._flat, a)
             self._state = None  # materialised lazily (see the ``state`` property)
             packed = np.asarray(packed, dtype=np.float64)
