@@ -46,6 +46,46 @@ static inline uint32_t sd_f2u(float f) { uint32_t u; memcpy(&u, &f, 4); return u
 static inline double sd_u2d(uint64_t u) { double f; memcpy(&f, &u, 8); return f; }
 static inline uint64_t sd_d2u(double f) { uint64_t u; memcpy(&u, &f, 8); return u; }
 static inline int32_t sd_i2f32(uint32_t u) { int32_t i; memcpy(&i, &u, 4); return i; }
+/* erfinv: Giles (2010), "Approximating the erfinv function", single-precision polynomials in w = -log(1 - x^2)
+   (as XLA's f32 erf_inv); in double, that estimate refined by two Newton steps on erf (quadratic: ~1e-7 ->
+   1e-14 -> rounding). |x| = 1 gives +-inf, |x| > 1 NaN. */
+static inline double sd_erfinv_giles(double x) {
+  double w = -log1p(-x * x), p;
+  if (w < 5.0) {
+    w = w - 2.5;
+    p = 2.81022636e-08; p = 3.43273939e-07 + p * w; p = -3.5233877e-06 + p * w; p = -4.39150654e-06 + p * w;
+    p = 0.00021858087 + p * w; p = -0.00125372503 + p * w; p = -0.00417768164 + p * w; p = 0.246640727 + p * w;
+    p = 1.50140941 + p * w;
+  } else {
+    w = sqrt(w) - 3.0;
+    p = -0.000200214257; p = 0.000100950558 + p * w; p = 0.00134934322 + p * w; p = -0.00367342844 + p * w;
+    p = 0.00573950773 + p * w; p = -0.0076224613 + p * w; p = 0.00943887047 + p * w; p = 1.00167406 + p * w;
+    p = 2.83297682 + p * w;
+  }
+  return p * x;
+}
+static inline float sd_erfinvf(float x) {
+  if (fabsf(x) >= 1.0f) return fabsf(x) == 1.0f ? x * INFINITY : NAN;
+  float w = -log1pf(-x * x), p;
+  if (w < 5.0f) {
+    w = w - 2.5f;
+    p = 2.81022636e-08f; p = 3.43273939e-07f + p * w; p = -3.5233877e-06f + p * w; p = -4.39150654e-06f + p * w;
+    p = 0.00021858087f + p * w; p = -0.00125372503f + p * w; p = -0.00417768164f + p * w; p = 0.246640727f + p * w;
+    p = 1.50140941f + p * w;
+  } else {
+    w = sqrtf(w) - 3.0f;
+    p = -0.000200214257f; p = 0.000100950558f + p * w; p = 0.00134934322f + p * w; p = -0.00367342844f + p * w;
+    p = 0.00573950773f + p * w; p = -0.0076224613f + p * w; p = 0.00943887047f + p * w; p = 1.00167406f + p * w;
+    p = 2.83297682f + p * w;
+  }
+  return p * x;
+}
+static inline double sd_erfinv(double x) {
+  if (fabs(x) >= 1.0) return fabs(x) == 1.0 ? x * INFINITY : NAN;
+  double r = sd_erfinv_giles(x);
+  for (int i = 0; i < 2; i++) r -= (erf(r) - x) / (1.1283791670955126 * exp(-r * r));
+  return r;
+}
 """
 
 
@@ -242,6 +282,11 @@ class _Translator:
         dt = _dt(avals[0])
         method = int(getattr(p.get("rounding_method", 0), "value", p.get("rounding_method", 0)))
         fn = ("rint" if method == 1 else "round") + ("f" if dt == "float32" else "")
+        return self.elementwise(dt, lambda a: f"{fn}({a})", *ins)
+
+    def p_erf_inv(self, ins, p, avals):
+        dt = _dt(avals[0])
+        fn = "sd_erfinvf" if dt == "float32" else "sd_erfinv"
         return self.elementwise(dt, lambda a: f"{fn}({a})", *ins)
 
     def p_is_finite(self, ins, p, avals):

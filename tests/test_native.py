@@ -1,0 +1,234 @@
+"""backend="native": the jaxpr -> C translator rule by rule against XLA, and the native env against the JAX env."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax import lax
+
+import sixdof  # noqa: F401  (registers the ids)
+from sixdof.envs.jaxpr_c import UnsupportedPrimitive
+from sixdof.envs.native import NativeFunction
+from sixdof.envs.registration import ENV_IDS
+
+RNG = np.random.default_rng(0)
+F = RNG.normal(size=(3, 4)).astype(np.float32)
+G = RNG.normal(size=(3, 4)).astype(np.float32)
+POS = np.abs(F) + 0.1
+
+
+def _same(fn, *args, rtol=0.0, atol=0.0):
+    """The native function's outputs equal jax.jit's (exactly, or within the tolerances)."""
+    want = jax.tree_util.tree_leaves(jax.jit(fn)(*args))
+    got = jax.tree_util.tree_leaves(NativeFunction(fn, *args)(*args))
+    assert len(want) == len(got)
+    for w, g in zip(want, got):
+        w = np.asarray(w)
+        assert g.shape == w.shape and g.dtype == w.dtype, (g.shape, w.shape, g.dtype, w.dtype)
+        if rtol == 0 and atol == 0:
+            np.testing.assert_array_equal(g, w)
+        else:
+            np.testing.assert_allclose(g, w, rtol=rtol, atol=atol)
+
+
+# --- elementwise arithmetic: IEEE ops in program order are exact ----------------------------------------------
+@pytest.mark.parametrize("fn", [
+    lambda x, y: x * y + x / y - y,
+    lambda x, y: -x + jnp.abs(y) * jnp.sign(x),
+    lambda x, y: (lax.integer_pow(x, 3), lax.integer_pow(y, 2), lax.integer_pow(x, -2), lax.integer_pow(y, 5)),
+    lambda x, y: jnp.floor(x * 3.0) + lax.round(y * 2.0, lax.RoundingMethod.TO_NEAREST_EVEN)
+    + lax.round(x * 2.0, lax.RoundingMethod.AWAY_FROM_ZERO),
+    lambda x, y: lax.rem(x * 7.0, y),
+    lambda x, y: jnp.sqrt(jnp.abs(x)) + jnp.clip(y, -0.5, 0.25),
+    lambda x, y: jnp.where(x > y, x, y * 2.0) + jnp.where((x < 0) & (y >= 0) | (x == y), 1.0, 0.0),
+], ids=["mul-div", "neg-abs-sign", "integer_pow", "floor-round", "rem", "sqrt-clip", "select-compare"])
+def test_arithmetic_is_bit_equal_to_xla(fn):
+    _same(fn, F, G)
+
+
+def test_max_min_propagate_nan_and_is_finite_flags_it():
+    x = np.array([1.0, np.nan, -2.0, np.inf], np.float32)
+    y = np.array([np.nan, 0.5, -3.0, 1.0], np.float32)
+    _same(lambda a, b: (jnp.maximum(a, b), jnp.minimum(a, b), jnp.isfinite(a), jnp.max(a), jnp.min(b)), x, y)
+
+
+@pytest.mark.parametrize("fn", [jnp.exp, jnp.log, jnp.sin, jnp.cos, jnp.arcsin, jnp.expm1, jnp.tanh,
+                                lambda x: jnp.arctan2(x, x - 0.5), lambda x: jnp.power(x, 1.7)],
+                         ids=["exp", "log", "sin", "cos", "asin", "expm1", "tanh", "atan2", "pow"])
+def test_transcendentals_agree_with_xla_to_float_rounding(fn):
+    x = np.linspace(0.05, 0.95, 24, dtype=np.float32).reshape(4, 6)
+    _same(fn, x, rtol=3e-6, atol=1e-7)
+
+
+def test_uint32_hashing_is_exact():
+    """The env's counter-based noise is a uint32 hash: shifts, rotations, xor, wrapping adds."""
+    def mix(a, b):
+        for r in (13, 15, 26, 6):
+            a = a + b
+            b = (b << r) | (b >> (32 - r))
+            b = b ^ a
+        bits = (a >> 9) | jnp.uint32(0x3F800000)
+        return a, b, lax.bitcast_convert_type(bits, jnp.float32) - 1.0, lax.shift_left(a, jnp.uint32(40))
+
+    a = RNG.integers(0, 2**32, size=16, dtype=np.uint32)
+    b = RNG.integers(0, 2**32, size=16, dtype=np.uint32)
+    _same(mix, a, b)
+
+
+def test_conversions_match_xla():
+    x = np.array([1.7, -1.7, 3e9, -3e9, 0.5, 0.0], np.float32)
+    _same(lambda v: (v.astype(jnp.int32), (v > 0).astype(jnp.float32), v.astype(jnp.uint32) + 1,
+                     jnp.arange(6, dtype=jnp.int32).astype(jnp.float32) * v), x)
+
+
+# --- layout ops, reductions, contractions ---------------------------------------------------------------------
+def test_layout_ops_reindex_without_changing_values():
+    def f(x):
+        y = jnp.concatenate([x[:, ::2].T.reshape(-1), jnp.flip(x[1]), jnp.tile(x[0, :2], 3)])
+        z = jnp.stack([x[0], x[2]], axis=1) + jnp.broadcast_to(x[1, :, None], (4, 2))
+        return y, z, jnp.pad(x[0], (1, 2), constant_values=9.0), jnp.squeeze(x[None, 1:2]), lax.iota(jnp.int32, 5)
+
+    _same(f, F)
+
+
+def test_reductions_and_dot_general():
+    a = RNG.normal(size=(2, 3, 3)).astype(np.float32)
+    b = RNG.normal(size=(2, 3, 4)).astype(np.float32)
+
+    def f(a, b):
+        return (jnp.einsum("bij,bjk->bik", a, b), a[0] @ b[0, :, 1], jnp.sum(b, axis=(0, 2)), jnp.prod(a, axis=1),
+                jnp.any(a > 1.0, axis=0), jnp.all(b > -3.0))
+
+    _same(f, a, b, rtol=1e-6, atol=1e-6)  # sums may associate in another order
+
+
+# --- control flow and linear algebra --------------------------------------------------------------------------
+def test_scan_cond_and_select_n():
+    def f(x, i):
+        def body(c, xi):
+            c = c * 0.9 + xi
+            return c, c * 2.0
+
+        carry, ys = lax.scan(body, x[0], x, reverse=False)
+        back, _ = lax.scan(body, x[0], x, reverse=True)
+        picked = lax.select_n(i, x[0], x[1], x[2])
+        branch = lax.cond(i > 0, lambda v: v * 3.0, lambda v: v - 1.0, x[1])
+        switched = lax.switch(i, [lambda v: v, lambda v: -v, lambda v: v * v], x[2])
+        return carry, ys, back, picked, branch, switched
+
+    for i in (0, 1, 2):
+        _same(f, F, np.int32(i), rtol=1e-6, atol=1e-6)
+
+
+def test_gather_with_runtime_indices():
+    x = RNG.normal(size=(5, 3)).astype(np.float32)
+    perm = np.array([4, 0, 3, 3, 1], np.int32)
+    _same(lambda v, p: (v[p], v[:, 1][p], jnp.take(v, p - 2, axis=0, mode="clip"),
+                        jnp.take(v, p + 1, axis=0, mode="fill", fill_value=-7.0)), x, perm)
+
+
+def test_linear_solve_with_pivoting():
+    a = RNG.normal(size=(6, 6)).astype(np.float32) + 4.0 * np.eye(6, dtype=np.float32)
+    a[0, 0] = 0.0  # the first pivot must come from another row
+    b = RNG.normal(size=(6, 2)).astype(np.float32)
+    _same(lambda m, v: (jnp.linalg.solve(m, v), jnp.linalg.inv(m)), a, b, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(a @ NativeFunction(jnp.linalg.solve, a, b)(a, b), b, atol=1e-5)
+
+
+def test_erf_inv_matches_xla_in_float32_and_float64():
+    v = np.linspace(-0.999, 0.999, 41)
+    _same(lax.erf_inv, v.astype(np.float32), rtol=2e-5, atol=1e-6)
+    with jax.enable_x64(True):
+        _same(lax.erf_inv, v, rtol=1e-14, atol=1e-15)
+        _same(lax.erf_inv, np.array([-1.0, 1.0, 1.5, 0.0]))
+
+
+def test_float64_when_x64_is_on():
+    x = RNG.normal(size=7)
+    with jax.enable_x64(True):
+        _same(lambda v: (v * 1.0000001 + jnp.float64(1e-12), jnp.sum(v ** 2)), x, rtol=1e-15)
+
+
+def test_a_primitive_without_a_rule_is_named():
+    def loop(x):
+        return lax.while_loop(lambda c: c[0] < 10.0, lambda c: (c[0] * 2.0 + 1.0,), (x,))[0]
+
+    with pytest.raises(UnsupportedPrimitive, match="while"):
+        NativeFunction(loop, np.float32(1.0))
+
+
+def test_wrong_argument_shape_is_refused():
+    fn = NativeFunction(lambda x: x * 2.0, np.zeros(3, np.float32))
+    with pytest.raises(ValueError, match=r"\(4,\).*\(3,\)"):
+        fn(np.zeros(4, np.float32))
+
+
+# --- the native env -------------------------------------------------------------------------------------------
+def _episodes(env, actions, seeds):
+    """(obs, reward, terminated, truncated, info) of every step of one episode per seed (reset included)."""
+    out = []
+    for seed in seeds:
+        obs, info = env.reset(seed=seed)
+        out.append((obs, 0.0, False, False, info))
+        for a in actions:
+            step = env.step(a)
+            out.append(step)
+            if step[2] or step[3]:
+                break
+    return out
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_native_env_follows_the_jax_env(env_id):
+    """Same seeds, same actions: the native env's observations, rewards, flags and info follow the JAX env's to
+    float rounding over whole episodes; both resets after the first (the native reset) included."""
+    actions = np.random.default_rng(2).uniform(-1, 1, (150, gym.spec(env_id).kwargs.get("action_size", 0) or
+                                                         gym.make(env_id).action_space.shape[0])).astype(np.float32)
+    jx = _episodes(gym.make(env_id, backend="jax"), actions, seeds=(3, 4, 5))
+    nv = _episodes(gym.make(env_id, backend="native"), actions, seeds=(3, 4, 5))
+    assert len(jx) == len(nv)
+    for (oj, rj, tj, trj, ij), (on, rn, tn, trn, inn) in zip(jx, nv):
+        assert on.dtype == np.float32 and on.shape == oj.shape
+        np.testing.assert_allclose(on, oj, rtol=1e-4, atol=1e-4)
+        assert rn == pytest.approx(rj, rel=1e-4, abs=1e-4)
+        assert (tn, trn) == (tj, trj)
+        assert set(inn) == set(ij) and all(type(inn[k]) is type(ij[k]) for k in ij)
+        np.testing.assert_allclose(inn["state"], ij["state"], rtol=1e-4, atol=1e-4)
+
+
+def test_native_env_is_deterministic_and_diverges_cleanly():
+    actions = np.random.default_rng(3).uniform(-1, 1, (60, 4)).astype(np.float32)
+    a = _episodes(gym.make("QuadHover-v0", backend="native"), actions, seeds=(8,))
+    b = _episodes(gym.make("QuadHover-v0", backend="native"), actions, seeds=(8,))
+    for sa, sb in zip(a, b):
+        np.testing.assert_array_equal(sa[0], sb[0])
+    env = gym.make("QuadHover-v0", backend="native", wind_speed=1e4)
+    env.reset(seed=1)
+    for _ in range(200):
+        obs, r, term, trunc, info = env.step(np.zeros(4, np.float32))
+        assert np.all(np.isfinite(obs)) and np.isfinite(r)
+        if term or trunc:
+            break
+    assert trunc and info["diverged"] and not term
+
+
+def test_native_env_state_and_render_work():
+    env = gym.make("AUVDepth-v0", backend="native", render_mode="rgb_array")
+    env.reset(seed=0)
+    env.reset(seed=1)  # the native reset
+    env.step(np.zeros(env.action_space.shape, np.float32))
+    st = env.unwrapped.state
+    assert np.all(np.isfinite(np.asarray(st.obs))) and int(np.asarray(st.t)) == 1
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3
+
+
+def test_native_backend_errors_are_clear(monkeypatch):
+    with pytest.raises(ValueError, match="'native'.*'bogus'"):
+        gym.make("QuadHover-v0", backend="bogus")
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    with pytest.raises(RuntimeError, match="C compiler"):
+        gym.make("QuadHover-v0", backend="native")
