@@ -1,4 +1,5 @@
-"""Env steps per second for every registered id: the single ``gymnasium.make`` env on JAX and on numpy (the SB3 path, with
+"""Env steps per second for every registered id: the single ``gymnasium.make`` env on JAX, on ``backend="native"`` (the JAX
+step compiled to C, :mod:`sixdof.envs.native`) and on numpy (the SB3 path, with
 Gymnasium's default wrappers: TimeLimit, OrderEnforcing, PassiveEnvChecker) and the native JAX vector env
 from ``gymnasium.make_vec`` at N = 1, 64, 1024, 4096, all effects on (sensor noise, actuator lag, disturbances).
 All of them are built first and timed in 15 interleaved rounds of 0.15 s (medians), and the last column is the ratio
@@ -265,8 +266,9 @@ class _Worker:
             self.p.kill()
 
 
-def _sixdof_compile_once(cache_dir: str, vector: bool, env_id: str = "QuadHover-v0", num_envs: int = 1) -> float:
-    make = f"gym.make_vec({env_id!r}, num_envs={int(num_envs)})" if vector else f"gym.make({env_id!r})"
+def _sixdof_compile_once(cache_dir: str, vector: bool, env_id: str = "QuadHover-v0", num_envs: int = 1,
+                         backend: str = "auto") -> float:
+    make = f"gym.make_vec({env_id!r}, num_envs={int(num_envs)})" if vector else f"gym.make({env_id!r}, backend={backend!r})"
     code = ("import time, gymnasium as gym, numpy as np, sixdof; "
             f"t1 = time.perf_counter(); e = {make}; e.reset(seed=0); e.step(np.zeros(e.action_space.shape, np.float32)); "
             "print(time.perf_counter() - t1)")
@@ -365,11 +367,13 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
     print_table(header, rows)
     crows = []
     single = _cold_warm(_sixdof_compile_once, vector=False)
+    native = _cold_warm(_sixdof_compile_once, vector=False, backend="native")
     vec = _cold_warm(_sixdof_compile_once, vector=True)
     cf = _cold_warm(partial(_crazyflow_compile_once, py))
     counts = _sixdof_counts()
     crows.append(["QuadHover-v0 (gym.make)", f"{single[0]:.1f}", f"{single[1]:.1f}", str(counts["jaxpr_eqns"]),
                   str(counts["hlo_instructions"])])
+    crows.append(["QuadHover-v0 (gym.make, backend='native')", f"{native[0]:.1f}", f"{native[1]:.1f}", "", ""])
     crows.append(["QuadHover-v0 (make_vec N=1)", f"{vec[0]:.1f}", f"{vec[1]:.1f}", "", ""])
     crows.append(["DroneReachPos-v0 (make_vec N=1)", f"{cf[0]:.1f}", f"{cf[1]:.1f}", str(cf_counts["jaxpr_eqns"]),
                   str(cf_counts["hlo_instructions"])])
@@ -390,12 +394,13 @@ def print_compile_table(ids: list[str], big: int = 4096) -> None:
     rows = []
     for env_id in ids:
         single = _cold_warm(_sixdof_compile_once, vector=False, env_id=env_id)
+        native = _cold_warm(_sixdof_compile_once, vector=False, env_id=env_id, backend="native")
         vec = _cold_warm(_sixdof_compile_once, vector=True, env_id=env_id)
         large = _cold_warm(_sixdof_compile_once, vector=True, env_id=env_id, num_envs=big)
-        rows.append([env_id] + [f"{t:.1f}" for t in single + vec + large])
+        rows.append([env_id] + [f"{t:.1f}" for t in single + native + vec + large])
         print(f"  compiled {env_id}", flush=True)
     print("# make + reset + first step in a fresh process [s]: cold = empty persistent compile cache, warm = filled")
-    print_table(["env id", "gym.make cold s", "gym.make warm s", "make_vec N=1 cold s", "make_vec N=1 warm s",
+    print_table(["env id", "gym.make cold s", "gym.make warm s", "native cold s", "native warm s", "make_vec N=1 cold s", "make_vec N=1 warm s",
                  f"make_vec N={big} cold s", f"make_vec N={big} warm s"], rows)
 
 
@@ -478,6 +483,7 @@ def print_rate_table(ids: list[str], sizes: list[int], repeats: int, min_time: f
     venvs = []
     for env_id in ids:
         runs[(env_id, "jax")] = single_stepper(env_id, "jax")
+        runs[(env_id, "native")] = single_stepper(env_id, "native")
         runs[(env_id, "numpy")] = single_stepper(env_id, "numpy")
         for n in sizes:
             runs[(env_id, n)], venv = vector_stepper(env_id, n)
@@ -494,12 +500,13 @@ def print_rate_table(ids: list[str], sizes: list[int], repeats: int, min_time: f
         p = task.default_params()
         sub = getattr(p, "substeps", "?")
         dt = getattr(p, "dt", getattr(task, "dt", "?"))
-        row = [env_id, f"{dt} s / {sub}", fmt_rate(rate[(env_id, "jax")]), fmt_rate(rate[(env_id, "numpy")])]
+        row = [env_id, f"{dt} s / {sub}", fmt_rate(rate[(env_id, "jax")]), fmt_rate(rate[(env_id, "native")]),
+               fmt_rate(rate[(env_id, "numpy")])]
         row += [fmt_rate(rate[(env_id, n)]) for n in sizes]
         if ratio:
             row.append(f"{rate[(REFERENCE_ID, big)] / rate[(env_id, big)]:.2f}x")
         rows.append(row)
-    print_table(["env id", "dt / substeps", "single make (JAX)", "single make (numpy)"]
+    print_table(["env id", "dt / substeps", "single make (JAX)", "single make (native)", "single make (numpy)"]
                 + [f"make_vec N={n}" for n in sizes] + ([f"{REFERENCE_ID} / id at N={big}"] if ratio else []), rows)
 
 

@@ -550,6 +550,16 @@ class SixDofEnv(gym.Env):
         if self.backend == "native":
             self._step_fn = self._native_step(key, self._step_fn)
 
+    def _native_setup(self, params: Any) -> None:
+        """backend="native", first reset: the step and reset compiled to C from the traced shapes alone (no XLA
+        compile); a reset that does not translate stays on JAX."""
+        _, flat_shapes, state_shapes = jax.eval_shape(self._reset_flat, self._key, params)
+        zeros = lambda s: np.zeros(s.shape, s.dtype)  # noqa: E731
+        self._key = np.asarray(self._key)
+        self._flat = jax.tree_util.tree_map(zeros, flat_shapes)
+        self._make_step_fn(jax.tree_util.tree_map(zeros, state_shapes))
+        self._native_reset = self._native_reset_fn(params)
+
     def _native_reset_fn(self, params: Any) -> Any:
         """The reset as compiled C returning (key, packed state, obs, truth); None when it does not translate
         (the JAX reset then stays in use)."""
@@ -598,6 +608,8 @@ class SixDofEnv(gym.Env):
                 self._key = jax.random.PRNGKey(seed)
             elif self._key is None:
                 self._key = jax.random.PRNGKey(int(self.np_random.integers(2**31 - 1)))
+            if self.backend == "native" and self._step_fn is None:
+                self._native_setup(params)
             if self._native_reset is not None:
                 self._key, self._flat, obs, truth = self._native_reset(self._key, params)
                 self._state = None
@@ -610,8 +622,6 @@ class SixDofEnv(gym.Env):
                 self._key, self._flat = np.asarray(self._key), jax.tree_util.tree_map(np.asarray, self._flat)
             if self._step_fn is None:
                 self._make_step_fn(self._state)
-            if self.backend == "native":
-                self._native_reset = self._native_reset_fn(params)
         else:
             rn, ru, _, _ = self._core.sizes(params)
             self._state = self._core.reset_samples(
