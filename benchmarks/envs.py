@@ -185,7 +185,7 @@ def graph_rows(env_id: str, sizes: list[int]) -> list[list[str]]:
                 f"{g['hlo_instructions']:,}", f"{g['fusions']:,}", f"{g['kernels']:,}", str(g["while_loops"]),
                 str(g["conditionals"]), f"{g['custom_calls']} ({g['lapack_calls']})"]
 
-    env: Any = gym.make(env_id).unwrapped
+    env: Any = gym.make(env_id, backend="jax").unwrapped  # the XLA-jitted step
     env.reset(seed=0)
     rows = []
     if getattr(env, "_step_fn", None) is not None:  # JAX backend
@@ -289,7 +289,7 @@ def _crazyflow_compile_once(py: Path, cache_dir: str) -> float:
 def _sixdof_counts() -> dict:
     from sixdof.benchmarks.crazyflow_worker import count_eqns, count_hlo
 
-    env: Any = gym.make("QuadHover-v0").unwrapped  # the native sixdof env (its private jitted step)
+    env: Any = gym.make("QuadHover-v0", backend="jax").unwrapped  # its private jitted step
     env.reset(seed=0)
     a = np.zeros(env.action_space.shape, np.float64)
     args = (env._key, env._flat, jax.numpy.asarray(a))

@@ -820,9 +820,11 @@ _ARGS = """
             "vehicle.fin_cl_alpha", "vehicle.r_g" (CG; only z_g is non-zero), "vehicle.KT_0", "vehicle.KT_max"
             (propeller), "actuator.tau" (3), "actuator.rate_limit", "cruise_rpm" (neutral propeller speed),
             "current_speed_max", "current.speed_sigma", "current.beta_sigma", "target_depth_range".
-        backend: "auto" (JAX if installed, else numpy), "jax" or "numpy"; render_mode: "rgb_array" or "human";
-        divergence_reward (-10).
-        noise_stream (JAX backend): "counter" (default) or "split", the JAX noise stream
+        backend: "auto" (JAX if installed, else numpy), "jax", "numpy" or "native" (the JAX step and reset
+            traced and compiled to C, :mod:`sixdof.envs.native`: the same model and noise to float rounding,
+            ~10x the JAX single env's steps/s; needs a C compiler).
+        render_mode: "rgb_array" or "human"; divergence_reward (-10).
+        noise_stream (JAX and native backends): "counter" (default) or "split", the JAX noise stream
             (:mod:`sixdof.envs.noise`; "split", the stream before, hashes about twice per draw); the numpy
             backend draws from ``np_random``.
 """

@@ -19,6 +19,7 @@ input leaves from ``in[i]`` and writing the flattened output leaves to ``out[j]`
 from __future__ import annotations
 
 import math
+import re
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -46,6 +47,20 @@ static inline uint32_t sd_f2u(float f) { uint32_t u; memcpy(&u, &f, 4); return u
 static inline double sd_u2d(uint64_t u) { double f; memcpy(&f, &u, 8); return f; }
 static inline uint64_t sd_d2u(double f) { uint64_t u; memcpy(&u, &f, 8); return u; }
 static inline int32_t sd_i2f32(uint32_t u) { int32_t i; memcpy(&i, &u, 4); return i; }
+/* Threefry-2x32, 20 rounds (Salmon et al. 2011, "Parallel random numbers: as easy as 1, 2, 3"; Random123), as
+   JAX's threefry2x32 primitive: out = hash of the counter pair (x1, x2) under the key (k1, k2). */
+static inline uint32_t sd_rotl(uint32_t v, int r) { return (v << r) | (v >> (32 - r)); }
+static inline void sd_threefry2x32(uint32_t k1, uint32_t k2, uint32_t x1, uint32_t x2, uint32_t *out) {
+  static const int rot[2][4] = {{13, 15, 26, 6}, {17, 29, 16, 24}};
+  uint32_t ks[3] = {k1, k2, k1 ^ k2 ^ 0x1BD11BDAu};
+  uint32_t a = x1 + ks[0], b = x2 + ks[1];
+  for (int i = 0; i < 5; i++) {
+    for (int j = 0; j < 4; j++) { a += b; b = sd_rotl(b, rot[i % 2][j]); b ^= a; }
+    a += ks[(i + 1) % 3];
+    b += ks[(i + 2) % 3] + (uint32_t)(i + 1);
+  }
+  out[0] = a; out[1] = b;
+}
 /* erfinv: Giles (2010), "Approximating the erfinv function", single-precision polynomials in w = -log(1 - x^2)
    (as XLA's f32 erf_inv); in double, that estimate refined by two Newton steps on erf (quadratic: ~1e-7 ->
    1e-14 -> rounding). |x| = 1 gives +-inf, |x| > 1 NaN. */
@@ -93,8 +108,21 @@ class UnsupportedPrimitive(NotImplementedError):
     """The traced function uses a primitive (or a form of one) that :func:`translate` has no C rule for."""
 
 
+def _key_shape(aval: Any) -> tuple[int, ...]:
+    """The trailing shape of a typed PRNG key's data (``(2,)`` for threefry), () for other dtypes."""
+    impl = getattr(aval.dtype, "_impl", None)
+    return tuple(impl.key_shape) if impl is not None else ()
+
+
 def _dt(aval: Any) -> str:
+    """The dtype name; "key" for typed PRNG keys (held as their uint32 data, shape + key_shape)."""
+    if getattr(aval.dtype, "_impl", None) is not None:
+        return "key"
     return str(np.dtype(aval.dtype))
+
+
+def _shape(aval: Any) -> tuple[int, ...]:
+    return tuple(aval.shape) + _key_shape(aval)
 
 
 def _is_float(dt: str) -> bool:
@@ -133,10 +161,18 @@ class _Value:
         self.dtype = dtype
 
 
+class _Uint32Aval:
+    """A stand-in aval (shape, uint32) for rules called on a key's data."""
+
+    def __init__(self, shape: tuple[int, ...]):
+        self.shape, self.dtype = shape, np.dtype(np.uint32)
+
+
 class _Translator:
     def __init__(self) -> None:
         self.lines: list[str] = []
         self.count = 0
+        self._eqn: Any = None  # the equation being translated (rules that need its input avals)
 
     # -- emission ------------------------------------------------------------------------------------------
     def scalar(self, dt: str, expr: str) -> str:
@@ -195,6 +231,7 @@ class _Translator:
             inner = getattr(closed, "jaxpr", closed)
             return self.run(inner, getattr(closed, "consts", ()), ins[len(ins) - len(inner.invars):])
         rule = getattr(self, "p_" + name, None)
+        self._eqn = eqn
         if rule is not None:
             res = rule(ins, p, out_avals)
             return res if isinstance(res, list) else [res]
@@ -350,6 +387,12 @@ class _Translator:
     def p_select_n(self, ins, p, avals):
         dt = _dt(avals[0])
         pred, cases = ins[0], ins[1:]
+        if dt == "key":  # select whole keys: the predicate broadcast over the key data
+            extra = _key_shape(avals[0])
+            pred = _Value(pred.exprs.reshape(pred.exprs.shape + (1,) * len(extra)), pred.dtype)
+            res = self.p_select_n([pred, *[_Value(c.exprs, "uint32") for c in cases]], p,
+                                  [_Uint32Aval(_shape(avals[0]))])
+            return _Value(res.exprs, "key")
 
         def pick(c: str, *xs: str) -> str:
             expr = xs[-1]
@@ -383,6 +426,68 @@ class _Translator:
         fn = fns[(src, dst)]
         return self.elementwise(dst, lambda a: f"{fn}({a})", *ins)
 
+    # -- PRNG: typed keys are their uint32 data; the impl's own functions are traced per key ----------------
+    def p_random_wrap(self, ins, p, avals):
+        return _Value(ins[0].exprs, "key")
+
+    def p_random_unwrap(self, ins, p, avals):
+        return _Value(ins[0].exprs, "uint32")
+
+    def p_threefry2x32(self, ins, p, avals):
+        arrays = np.broadcast_arrays(*[i.exprs for i in ins])
+        out1, out2 = np.empty(arrays[0].shape, dtype=object), np.empty(arrays[0].shape, dtype=object)
+        for idx in np.ndindex(arrays[0].shape):
+            name = f"t{self.count}"
+            self.count += 1
+            self.lines.append(f"  uint32_t {name}[2]; sd_threefry2x32({', '.join(a[idx] for a in arrays)}, {name});")
+            out1[idx], out2[idx] = f"{name}[0]", f"{name}[1]"
+        return [_Value(out1, "uint32"), _Value(out2, "uint32")]
+
+    def p_iota_2x32_shape(self, ins, p, avals):
+        """The row-major position of each element as a 64-bit count split in (high, low) uint32 words."""
+        shape = tuple(p["shape"])
+        hi, lo = np.empty(shape, dtype=object), np.empty(shape, dtype=object)
+        for flat, idx in enumerate(np.ndindex(shape)):
+            hi[idx], lo[idx] = _literal(flat >> 32, "uint32"), _literal(flat & 0xFFFFFFFF, "uint32")
+        return [_Value(hi, "uint32"), _Value(lo, "uint32")]
+
+    def _per_key(self, fn: Callable, keys: _Value, key_aval: Any, others: Sequence[_Value] = ()) -> _Value:
+        """``fn(key_data, *others)`` traced once for one key and applied to every key of ``keys``."""
+        import jax
+
+        impl_shape = _key_shape(key_aval)
+        batch = keys.exprs.shape[:keys.exprs.ndim - len(impl_shape)]
+        specs = [jax.ShapeDtypeStruct(impl_shape, np.uint32)]
+        specs += [jax.ShapeDtypeStruct((), np.dtype(o.dtype)) for o in others]
+        closed = jax.make_jaxpr(fn)(*specs)
+        res_dt = _dt(closed.jaxpr.outvars[0].aval)
+        items = []
+        for idx in np.ndindex(batch):
+            args = [_Value(keys.exprs[idx], "uint32")]
+            args += [_Value(np.asarray(np.broadcast_to(o.exprs, batch)[idx], dtype=object), o.dtype) for o in others]
+            items.append(self.run(closed.jaxpr, closed.consts, args)[0].exprs)
+        inner = closed.jaxpr.outvars[0].aval.shape
+        out = np.empty(batch + tuple(inner), dtype=object)
+        for k, idx in enumerate(np.ndindex(batch)):
+            out[idx] = items[k]
+        return _Value(out, res_dt)
+
+    def _impl(self) -> Any:
+        return self._eqn.invars[0].aval.dtype._impl
+
+    def p_random_split(self, ins, p, avals):
+        impl, shape = self._impl(), tuple(p["shape"])
+        return _Value(self._per_key(lambda k: impl.split(k, shape), ins[0], self._eqn.invars[0].aval).exprs, "key")
+
+    def p_random_fold_in(self, ins, p, avals):
+        impl = self._impl()
+        res = self._per_key(lambda k, m: impl.fold_in(k, m), ins[0], self._eqn.invars[0].aval, [ins[1]])
+        return _Value(res.exprs, "key")
+
+    def p_random_bits(self, ins, p, avals):
+        impl, width, shape = self._impl(), int(p["bit_width"]), tuple(p["shape"])
+        return self._per_key(lambda k: impl.random_bits(k, width, shape), ins[0], self._eqn.invars[0].aval)
+
     def p_optimization_barrier(self, ins, p, avals):
         return list(ins)
 
@@ -396,16 +501,18 @@ class _Translator:
 
     # -- layout rules (no code) ----------------------------------------------------------------------------
     def p_reshape(self, ins, p, avals):
-        return _Value(np.reshape(ins[0].exprs, avals[0].shape), ins[0].dtype)
+        return _Value(np.reshape(ins[0].exprs, _shape(avals[0])), ins[0].dtype)
 
     def p_squeeze(self, ins, p, avals):
-        return _Value(np.reshape(ins[0].exprs, avals[0].shape), ins[0].dtype)
+        return _Value(np.reshape(ins[0].exprs, _shape(avals[0])), ins[0].dtype)
 
     def p_expand_dims(self, ins, p, avals):
-        return _Value(np.reshape(ins[0].exprs, avals[0].shape), ins[0].dtype)
+        return _Value(np.reshape(ins[0].exprs, _shape(avals[0])), ins[0].dtype)
 
     def p_broadcast_in_dim(self, ins, p, avals):
         shape, dims = tuple(p["shape"]), tuple(p["broadcast_dimensions"])
+        extra = _key_shape(avals[0])
+        shape, dims = shape + extra, dims + tuple(range(len(shape), len(shape) + len(extra)))
         x = ins[0].exprs
         expanded = [1] * len(shape)
         for i, d in enumerate(dims):
@@ -420,11 +527,17 @@ class _Translator:
     def p_concatenate(self, ins, p, avals):
         return _Value(np.concatenate([i.exprs for i in ins], axis=int(p["dimension"])), _dt(avals[0]))
 
+    def p_split(self, ins, p, avals):
+        cuts = np.cumsum([int(n) for n in p["sizes"]])[:-1]
+        return [_Value(part, ins[0].dtype) for part in np.split(ins[0].exprs, cuts, axis=int(p["axis"]))]
+
     def p_stack(self, ins, p, avals):
         return _Value(np.stack([i.exprs for i in ins], axis=int(p["axis"])), _dt(avals[0]))
 
     def p_transpose(self, ins, p, avals):
-        return _Value(np.transpose(ins[0].exprs, tuple(p["permutation"])), ins[0].dtype)
+        perm = tuple(p["permutation"])
+        perm += tuple(range(len(perm), ins[0].exprs.ndim))  # a key's data dims stay last
+        return _Value(np.transpose(ins[0].exprs, perm), ins[0].dtype)
 
     def p_rev(self, ins, p, avals):
         return _Value(np.flip(ins[0].exprs, axis=tuple(p["dimensions"])), ins[0].dtype)
@@ -697,10 +810,11 @@ class _Translator:
         return outs
 
 
+_NAME = re.compile(r"^[a-z]+\d+(\[\d+\])?$")
+
+
 def _is_name_or_literal(expr: str) -> bool:
-    if expr.startswith("v") and expr[1:].isdigit():
-        return True
-    if expr.startswith("in") and "[" in expr and expr.endswith("]") and " " not in expr:
+    if _NAME.match(expr):
         return True
     return expr.startswith("0x") and " " not in expr or expr.startswith("((") and expr.count("(") == 2 and " " not in expr
 

@@ -430,9 +430,11 @@ _COMMON_ARGS = """
         randomize: domain randomisation, {"vehicle.mass": 0.2, "vehicle.k_T": 0.1, "wind_speed_max": 0.5,
             "vehicle.effects.thrust_factor": 0.1, ...} (dotted parameter path -> relative half-range; each reset
             draws U(1-r, 1+r) factors, seeded).
-        backend: "auto" (JAX if installed, else numpy), "jax" or "numpy".
+        backend: "auto" (JAX if installed, else numpy), "jax", "numpy" or "native" (the JAX step and reset
+            traced and compiled to C, :mod:`sixdof.envs.native`: the same model and noise to float rounding,
+            ~10x the JAX single env's steps/s; needs a C compiler).
         render_mode: "rgb_array" or "human"; divergence_reward (-10): the reward of a diverged step.
-        noise_stream (JAX backend): "counter" (default) or "split", the JAX noise stream
+        noise_stream (JAX and native backends): "counter" (default) or "split", the JAX noise stream
             (:mod:`sixdof.envs.noise`; "split", the stream before, hashes about twice per draw); the numpy
             backend draws from ``np_random``.
 """

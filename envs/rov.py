@@ -663,9 +663,11 @@ class ROVStationKeepEnv(SixDofEnv):
             "current_speed_max", "current.speed_sigma", "current.beta_sigma", "station_depth". (Do not randomise
             "vehicle.inertia" elementwise: it must stay symmetric.) The wrench allocation keeps the nominal
             geometry, so randomised thrusters act as model error.
-        backend: "auto" (JAX if installed, else numpy), "jax" or "numpy"; render_mode: "rgb_array" or "human";
-        divergence_reward (-10).
-        noise_stream (JAX backend): "counter" (default) or "split", the JAX noise stream
+        backend: "auto" (JAX if installed, else numpy), "jax", "numpy" or "native" (the JAX step and reset
+            traced and compiled to C, :mod:`sixdof.envs.native`: the same model and noise to float rounding,
+            ~10x the JAX single env's steps/s; needs a C compiler).
+        render_mode: "rgb_array" or "human"; divergence_reward (-10).
+        noise_stream (JAX and native backends): "counter" (default) or "split", the JAX noise stream
             (:mod:`sixdof.envs.noise`; "split", the stream before, hashes about twice per draw); the numpy
             backend draws from ``np_random``.
 

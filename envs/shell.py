@@ -1,7 +1,10 @@
 """Gymnasium shells around a functional :class:`~sixdof.envs.core.Task`: one env and a native vector env.
 
 Both shells run the same pure functions. The JAX backend jits them (and vmaps them for the vector env);
-the numpy backend calls them directly. Per env the JAX noise comes from a key started from the seed
+the numpy backend calls them directly; the single env's opt-in "native" backend compiles the traced JAX step
+and reset to C (:mod:`sixdof.envs.native`), the same computation without XLA's per-kernel overhead, stepping
+on numpy arrays (equal to the JAX env to float rounding, not bit for bit: the C library's sin/exp differ from
+XLA's in the last bits). Per env the JAX noise comes from a key started from the seed
 (``PRNGKey(seed)``; sub-env ``i`` of a vector env reset with ``seed`` uses ``seed + i``, as Gymnasium does) and
 the ``noise_stream`` (:mod:`sixdof.envs.noise`: "counter", the default, hashes the episode key with the step
 count; "split" splits the key every step), so a single env reset with ``seed + i`` reproduces sub-env ``i``

@@ -154,8 +154,6 @@ def test_jit_wrapper_is_looked_through():
 
 def test_env_steps_are_measurable():
     """The benchmark's hook on the shells' jitted steps works (single env and vector env)."""
-    import gymnasium as gym
-
     import sixdof  # noqa: F401
     from sixdof.benchmarks.envs import graph_rows
 
@@ -165,4 +163,3 @@ def test_env_steps_are_measurable():
         eqns, top = (int(v.strip("()").replace(",", "")) for v in r[2].split())
         assert eqns > top > 0
         assert int(r[4].replace(",", "")) > int(r[5].replace(",", "")) > 0  # instructions > fusions > 0
-    assert gym.make("QuadHover-v0").unwrapped.backend == "jax"

@@ -78,6 +78,20 @@ def test_uint32_hashing_is_exact():
     _same(mix, a, b)
 
 
+def test_jax_random_keys_and_bits_are_exact():
+    """Typed keys, split, fold_in and random_bits through the threefry2x32 primitive: bit for bit."""
+    def draw(raw):
+        key = jax.random.wrap_key_data(raw)
+        k1, k2 = jax.random.split(key)
+        k3 = jax.random.fold_in(k2, 7)
+        bits = jax.random.bits(k3, (5,))
+        return jax.random.key_data(k1), bits, jax.random.uniform(k1, (3,)), jax.random.key_data(jax.random.split(k3, 3))
+
+    _same(draw, np.array([12345, 678], np.uint32))
+    _same(lambda raw: jax.random.normal(jax.random.wrap_key_data(raw), (6,)), np.array([1, 2], np.uint32),
+          rtol=1e-5, atol=1e-6)
+
+
 def test_conversions_match_xla():
     x = np.array([1.7, -1.7, 3e9, -3e9, 0.5, 0.0], np.float32)
     _same(lambda v: (v.astype(jnp.int32), (v > 0).astype(jnp.float32), v.astype(jnp.uint32) + 1,

@@ -59,7 +59,7 @@ def rollout(env_id: str, backend: str, seed: int, steps: int = STEPS) -> dict[st
     # 90fd971's integration (the actuator's end-of-substep output held over each substep, its substep counts),
     # now an env option; the defaults since feed the lags' outputs to the RK4 stages at their times. The JAX
     # backend draws 90fd971's noise with noise_stream="split" (the default since is the counter stream).
-    extra = {"noise_stream": "split"} if backend == "jax" else {}
+    extra = {"noise_stream": "split"} if backend in ("jax", "native") else {}
     env = gym.make(env_id, backend=backend, disable_env_checker=True, **earlier_integration(env_id), **extra)
     agent = make_pid(env)
     rng = np.random.default_rng(seed)
@@ -123,6 +123,22 @@ def test_trajectory_matches_reference(env_id: str, backend: str, seed: int) -> N
         scale = np.maximum(np.max(np.abs(want), axis=0), 1e-3)
         err = np.max(np.abs(got[name] - want) / scale)
         assert err < tol, f"{env_id} ({backend}) {name}: max relative deviation {err:.3g} (tolerance {tol:g})"
+
+
+
+@pytest.mark.parametrize("env_id,seed", [(c[0], c[2]) for c in CASES if c[1] == "jax"], ids=lambda v: str(v))
+def test_native_backend_reproduces_the_jax_reference(env_id: str, seed: int) -> None:
+    """backend="native" runs the JAX step compiled to C: its 1000-step float64 rollouts follow the pinned JAX
+    trajectories. Its sin/exp/... are the C library's, not XLA's (last-bit differences), so the tolerance is
+    the one for other numerical libraries, 1e-6."""
+    pytest.importorskip("jax")
+    ref = np.load(DATA)
+    got = rollout(env_id, "native", seed)
+    for name in ("state", "obs", "reward"):
+        want = ref[f"{_key(env_id, 'jax')}|{name}"]
+        scale = np.maximum(np.max(np.abs(want), axis=0), 1e-3)
+        err = np.max(np.abs(got[name] - want) / scale)
+        assert err < 1e-6, f"{env_id} (native) {name}: max relative deviation {err:.3g}"
 
 
 if __name__ == "__main__":  # regenerate (only on purpose: the file pins the physics)
