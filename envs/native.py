@@ -46,12 +46,19 @@ def c_compiler() -> str | None:
 
 
 def _cache_dir() -> str:
+    """``compile_cache_dir()/native``; a per-user temporary directory when that cache is off or not writable."""
     from sixdof.envs.shell import compile_cache_dir
 
     base = compile_cache_dir()
-    path = os.path.join(base, "native") if base else os.path.join(tempfile.gettempdir(), f"sixdof-native-{os.getuid()}")
-    os.makedirs(path, exist_ok=True)
-    return path
+    fallback = os.path.join(tempfile.gettempdir(), f"sixdof-native-{os.getuid()}")
+    for path in ([os.path.join(base, "native")] if base else []) + [fallback]:
+        try:
+            os.makedirs(path, exist_ok=True)
+            if os.access(path, os.W_OK):
+                return path
+        except OSError:
+            continue
+    raise NativeBuildError(f"backend='native': no writable directory for the compiled step (tried {fallback})")
 
 
 def _build(source: str) -> str:

@@ -213,6 +213,50 @@ def test_native_env_follows_the_jax_env(env_id):
         np.testing.assert_allclose(inn["state"], ij["state"], rtol=1e-4, atol=1e-4)
 
 
+def test_native_env_with_randomisation_and_reset_params_follows_the_jax_env():
+    """Domain randomisation and ``reset(options={"params": ...})`` go through the compiled reset as inputs."""
+    import dataclasses
+
+    actions = np.random.default_rng(4).uniform(-1, 1, (40, 8)).astype(np.float32)
+    runs = []
+    for backend in ("jax", "native"):
+        env = gym.make("ROVStationKeep-v0", backend=backend, randomize={"vehicle.mass": 0.2, "current_speed_max": 0.5})
+        out = _episodes(env, actions, seeds=(1, 2))
+        u = env.unwrapped
+        heavy = dataclasses.replace(u.params, vehicle=dataclasses.replace(u.params.vehicle, mass=2 * u.params.vehicle.mass))
+        obs, _ = env.reset(seed=5, options={"params": heavy})
+        out += [(obs,)] + [env.step(a) for a in actions[:5]]  # the heavier vehicle's own response
+        runs.append((out, float(np.asarray(u.state.params.vehicle.mass))))
+    (jx, mass_j), (nv, mass_n) = runs
+    assert mass_n == pytest.approx(mass_j, rel=1e-6) and mass_n != pytest.approx(11.5, rel=1e-3)
+    for sj, sn in zip(jx, nv):
+        np.testing.assert_allclose(sn[0], sj[0], rtol=1e-4, atol=1e-4)
+
+
+def test_native_env_in_float32_follows_the_jax_env():
+    """The default precision (float32, x64 off) in a fresh process: the same agreement as in float64."""
+    script = (
+        "import jax, numpy as np, gymnasium as gym, sixdof\n"
+        "assert not jax.config.jax_enable_x64\n"
+        "acts = np.random.default_rng(0).uniform(-1, 1, (100, 4)).astype(np.float32)\n"
+        "ej, en = gym.make('QuadTrack-v0', backend='jax'), gym.make('QuadTrack-v0', backend='native')\n"
+        "for seed in (0, 1):\n"
+        "    oj, _ = ej.reset(seed=seed); on, _ = en.reset(seed=seed)\n"
+        "    assert on.dtype == np.float32 and np.allclose(on, oj, rtol=1e-4, atol=1e-4)\n"
+        "    for a in acts:\n"
+        "        oj, rj, tj, trj, _ = ej.step(a); on, rn, tn, trn, _ = en.step(a)\n"
+        "        assert np.allclose(on, oj, rtol=1e-4, atol=1e-4) and (tj, trj) == (tn, trn), (oj, on)\n"
+        "        if tj or trj: break\n"
+        "print('ok')\n")
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-2000:]
+
+
 def test_native_env_is_deterministic_and_diverges_cleanly():
     actions = np.random.default_rng(3).uniform(-1, 1, (60, 4)).astype(np.float32)
     a = _episodes(gym.make("QuadHover-v0", backend="native"), actions, seeds=(8,))
