@@ -12,7 +12,8 @@ the default counter noise stream and with ``noise_stream="split"`` (:mod:`sixdof
 the vector step compiled with ``sixdof.envs.shell.vector_compiler_options()`` and with XLA's defaults; ``--carry`` times
 the vector env's default carry against its alternatives (``benchmarks/carry.py``).
 
-``--compare crazyflow`` instead compares QuadHover-v0 with crazyflow 0.4.0's DroneReachPos-v0 (installed by the
+``--compare crazyflow`` instead compares QuadHover-v0 (the JAX vector env, and ``make_vec(..., backend="native")``,
+the compiled C step looped over the batch on the CPU cores) with crazyflow 0.4.0's DroneReachPos-v0 (installed by the
 benchmark into ``benchmarks/.crazyflow-venv``, its own venv: crazyflow needs another JAX; run as a subprocess,
 see ``benchmarks/crazyflow_worker.py``) at N = 1, 1024, 4096 (``--sizes``): interleaved rounds, medians of env
 steps/s, simulated seconds per wall second (steps/s x env dt) and the sixdof/crazyflow ratio; then the compile
@@ -331,21 +332,28 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
                 i["k"] += 1
                 return n
 
-            ours, ours_sh, theirs = [], [], []
+            run_native, native_venv = vector_stepper("QuadHover-v0", n, backend="native")
+
+            ours, ours_sh, theirs, ours_native = [], [], [], []
             for r in range(repeats):  # interleaved rounds, alternating who goes first
-                order = (0, 1, 2) if r % 2 == 0 else (2, 1, 0)
+                order = (0, 3, 1, 2) if r % 2 == 0 else (2, 1, 3, 0)
                 for who in order:
-                    if who == 0:
+                    if who == 3:
+                        ours_native.append(median_rate(run_native, 1, min_time))
+                    elif who == 0:
                         ours.append(median_rate(run, 1, min_time))
                     elif who == 1 and sharded is not None:
                         ours_sh.append(median_rate(run_sharded, 1, min_time))
                     elif who == 2:
                         theirs.append(worker.ask(f"rate {n} {min_time}")["rate"])
             venv.close()
+            native_venv.close()
             a, b = float(np.median(ours)), float(np.median(theirs))
+            c_nat = float(np.median(ours_native))
             sim = lambda x: f"{x:,.0f}" if x >= 100 else f"{x:.2f}"
             row = [f"N={n}", fmt_rate(a), fmt_rate(b), sim(a * dt_sixdof), sim(b * cf_setup["dt"]),
-                   f"{a / b:.2f}", f"{a * dt_sixdof / (b * cf_setup['dt']):.2f}"]
+                   f"{a / b:.2f}", f"{a * dt_sixdof / (b * cf_setup['dt']):.2f}",
+                   fmt_rate(c_nat), f"{c_nat / b:.2f}", f"{c_nat * dt_sixdof / (b * cf_setup['dt']):.2f}"]
             if shards > 1:
                 c = float(np.median(ours_sh)) if ours_sh else float("nan")
                 row += [fmt_rate(c) if ours_sh else "-", f"{c / b:.2f}" if ours_sh else "-",
@@ -360,7 +368,7 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
     print(f"# QuadHover-v0 (sixdof, dt {dt_sixdof} s) vs DroneReachPos-v0 ({CRAZYFLOW}, jax {cf_setup['jax']}, "
           f"dt {cf_setup['dt']} s); medians of {repeats} interleaved rounds; crazyflow steps block_until_ready")
     header = ["N", "sixdof steps/s", "crazyflow steps/s", "sixdof sim s/s", "crazyflow sim s/s", "ratio steps/s",
-              "ratio sim s/s"]
+              "ratio sim s/s", "sixdof native steps/s", "ratio native steps/s", "ratio native sim s/s"]
     if len(jax.local_devices()) > 1:
         d = len(jax.local_devices())
         header += [f"sixdof {d} shards steps/s", f"ratio {d} shards steps/s", f"ratio {d} shards sim s/s"]
@@ -488,6 +496,8 @@ def print_rate_table(ids: list[str], sizes: list[int], repeats: int, min_time: f
         for n in sizes:
             runs[(env_id, n)], venv = vector_stepper(env_id, n)
             venvs.append(venv)
+        runs[(env_id, "native", max(sizes))], venv = vector_stepper(env_id, max(sizes), backend="native")
+        venvs.append(venv)
         print(f"  built {env_id}", flush=True)
     rate = interleaved_median_rates(runs, repeats, min_time)
     for venv in venvs:
@@ -502,12 +512,13 @@ def print_rate_table(ids: list[str], sizes: list[int], repeats: int, min_time: f
         dt = getattr(p, "dt", getattr(task, "dt", "?"))
         row = [env_id, f"{dt} s / {sub}", fmt_rate(rate[(env_id, "jax")]), fmt_rate(rate[(env_id, "native")]),
                fmt_rate(rate[(env_id, "numpy")])]
-        row += [fmt_rate(rate[(env_id, n)]) for n in sizes]
+        row += [fmt_rate(rate[(env_id, n)]) for n in sizes] + [fmt_rate(rate[(env_id, "native", big)])]
         if ratio:
             row.append(f"{rate[(REFERENCE_ID, big)] / rate[(env_id, big)]:.2f}x")
         rows.append(row)
     print_table(["env id", "dt / substeps", "single make (JAX)", "single make (native)", "single make (numpy)"]
-                + [f"make_vec N={n}" for n in sizes] + ([f"{REFERENCE_ID} / id at N={big}"] if ratio else []), rows)
+                + [f"make_vec N={n}" for n in sizes] + [f"make_vec native N={big}"]
+                + ([f"{REFERENCE_ID} / id at N={big}"] if ratio else []), rows)
 
 
 def print_graph(ids: list[str], sizes: list[int]) -> None:

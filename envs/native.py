@@ -61,12 +61,14 @@ def _cache_dir() -> str:
     raise NativeBuildError(f"backend='native': no writable directory for the compiled step (tried {fallback})")
 
 
-def _build(source: str) -> str:
+def _build(source: str, extra_flags: tuple[str, ...] = ()) -> str:
+    """The cached shared library of ``source`` compiled with :data:`CFLAGS` + ``extra_flags`` (its path)."""
+    flags = CFLAGS + tuple(extra_flags)
     cc = c_compiler()
     if cc is None:
         raise NativeBuildError("backend='native' needs a C compiler: none of $CC, cc, gcc found on PATH "
                                "(install gcc, set $CC, or use backend='jax')")
-    digest = hashlib.sha256((source + "\0" + " ".join(CFLAGS) + "\0" + os.path.basename(cc)).encode()).hexdigest()[:24]
+    digest = hashlib.sha256((source + "\0" + " ".join(flags) + "\0" + os.path.basename(cc)).encode()).hexdigest()[:24]
     directory = _cache_dir()
     lib = os.path.join(directory, f"step_{digest}.so")
     if os.path.exists(lib):
@@ -76,7 +78,7 @@ def _build(source: str) -> str:
         f.write(source)
     tmp_lib = c_path[:-2] + ".so"
     try:
-        proc = subprocess.run([cc, *CFLAGS, "-o", tmp_lib, c_path, "-lm"], capture_output=True, text=True)
+        proc = subprocess.run([cc, *flags, "-o", tmp_lib, c_path, "-lm"], capture_output=True, text=True)
         if proc.returncode != 0:
             raise NativeBuildError(f"{cc} failed on the translated step ({c_path}):\n{proc.stderr[-2000:]}")
         os.replace(tmp_lib, lib)  # atomic: concurrent builders of the same step agree
@@ -110,6 +112,7 @@ class NativeFunction:
             func.restype = None
             _LOADED[lib] = func
         self._func = func
+        self.address = int(ctypes.cast(func, ctypes.c_void_p).value or 0)  # for batch loops in C
         self._in_specs = [(shape, _NP_TYPES[dt]) for shape, dt in in_specs]
         self._out_specs = [(shape, _NP_TYPES[dt]) for shape, dt in out_specs]
         self._buffers()

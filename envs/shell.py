@@ -821,8 +821,9 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
     ):
         if not HAS_JAX:
             raise ImportError("native vector envs need JAX: pip install 'sixdof[jax]'")
-        if backend != "jax":
-            raise ValueError("the native vector env runs on JAX only; use gymnasium.make_vec(..., vectorization_mode='sync') for numpy")
+        if backend not in ("jax", "native"):
+            raise ValueError(f"the native vector env runs on backend 'jax' or 'native', got {backend!r}; use "
+                             "gymnasium.make_vec(..., vectorization_mode='sync') for numpy")
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         enable_compile_cache()
@@ -844,6 +845,12 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         self.single_observation_space: spaces.Box = _obs_space(task)
         self.observation_space: spaces.Box = _obs_space(task, self.num_envs)
         self._core = _Core(task, _validate_spec(self.params, randomize), divergence_reward, noise_stream)
+        self.backend = backend
+        self._native: Any = None
+        self._renderer: Any = None
+        if backend == "native":
+            self._init_native(randomize, divergence_reward, noise_stream, num_shards)
+            return
         self._keys: Any = None
         self._packed_state: Any = None  # the batched ShellState packed per dtype (see envs/packing.py)
         self._state_cache: Any = None  # its unpacked pytree, built on demand (``state`` / ``carry``)
@@ -852,7 +859,6 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         self._params_packed: Any = None
         self._packed_step_fn: Any = None
         self._needs_reset: Any = None
-        self._renderer: Any = None
         self._truth_size = int(jax.eval_shape(
             lambda k: task.truth(self._core.reset_key(k, self.params)[1].task), jax.random.PRNGKey(0)).shape[0])
         self.num_shards = resolve_shards(self.num_envs, num_shards)
@@ -1108,6 +1114,74 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         packed = jnp.concatenate([jnp.asarray(cols[name], dtype) for name, _ in self._packed_layout()], axis=1)
         return keys_out, st_out, next_needs, packed
 
+    def _init_native(self, randomize: Any, divergence_reward: float, noise_stream: str, num_shards: Any) -> None:
+        """backend="native": a single native env's compiled step and reset run over the batch in C
+        (:class:`~sixdof.envs.native_vector.NativeBatch`); NEXT_STEP autoreset, no sharding."""
+        from sixdof.envs.native_vector import NativeBatch
+
+        if self.autoreset_mode != gym.vector.AutoresetMode.NEXT_STEP:
+            raise ValueError(f"backend='native' vector envs autoreset NEXT_STEP only, got {self.autoreset_mode}")
+        if num_shards not in (None, 1):
+            raise ValueError(f"backend='native' does not shard (it threads over the CPU cores), got num_shards={num_shards}")
+        self.num_shards = 1
+        single = SixDofEnv(self.task, params=self.params, randomize=randomize, backend="native",
+                           divergence_reward=divergence_reward, noise_stream=noise_stream)
+        single.reset(seed=0)  # compiles (or loads) the step and reset
+        if single._native_reset is None:
+            raise ValueError("backend='native': this task's reset does not translate to C; use backend='jax'")
+        self._native_single = single
+        self._native = NativeBatch(single._step_fn, single._native_reset, self.num_envs)
+        self._native.set_params(jax.tree_util.tree_leaves(self.params))
+        self._native_t = np.zeros(self.num_envs, np.int64)
+        self._native_needs = np.zeros(self.num_envs, bool)
+
+    def _native_row(self, i: int) -> Any:
+        """Sub-env ``i``'s shell state (numpy), unpacked from its row of the native batch."""
+        if self._native is None or self._native_t is None:
+            raise RuntimeError("call reset() first")
+        return self._native_single._packer.unpack(tuple(leaf[i] for leaf in self._native.state_rows[1:]))
+
+    def _native_reset(self, seeds: list[int]) -> Any:
+        batch = self._native
+        batch.reset_all(np.asarray(_seed_keys(seeds)))
+        self._native_t[:] = 0
+        self._native_needs[:] = False
+        obs = _to_obs(batch.reset_obs, self.observation_space)
+        return obs, {"state": batch.reset_truth.astype(np.float64), "_state": np.ones(self.num_envs, dtype=bool)}
+
+    def _native_step(self, a: np.ndarray) -> Any:
+        batch, needs, t = self._native, self._native_needs, self._native_t
+        batch.step(a, needs)
+        packed = batch.packed  # the batch's own buffer: every column is copied out below
+        n_obs, n_info = self.task.obs_size, len(self.task.info_keys)
+        obs = packed[:, :n_obs].astype(np.float32)
+        reward = packed[:, n_obs].astype(np.float64)
+        terminated = packed[:, n_obs + 1] > 0.5
+        diverged = packed[:, n_obs + 2] > 0.5
+        values = packed[:, n_obs + 3 : n_obs + 3 + n_info].astype(np.float64)
+        truth = packed[:, n_obs + 3 + n_info :].astype(np.float64)
+        t += 1
+        if needs.any():  # the sub-envs reset in this call (reward 0, not done), as the JAX vector env
+            obs[needs] = batch.reset_obs[needs]
+            truth[needs] = batch.reset_truth[needs]
+            reward[needs] = 0.0
+            values[needs] = 0.0
+            terminated &= ~needs
+            diverged &= ~needs
+            t[needs] = 0
+        limit = self.max_episode_steps
+        truncated = diverged | ((t >= int(limit)) if limit is not None else False)
+        self._native_needs = terminated | truncated
+        mask = np.ones(self.num_envs, dtype=bool)
+        info: dict[str, Any] = {}
+        for j, k in enumerate(self.task.info_keys):
+            info[k] = values[:, j] > 0.5 if k in self._bool_keys else np.ascontiguousarray(values[:, j])
+            info["_" + k] = mask
+        info.update({"state": truth, "_state": mask, "diverged": diverged, "_diverged": mask})
+        space = self.single_observation_space  # clipped in place (obs is this call's own float32 copy)
+        np.minimum(np.maximum(obs, space.low, out=obs), space.high, out=obs)
+        return obs, reward, terminated, truncated, info
+
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
         check_reset_options(self.task, options)
         super().reset(seed=seed if seed is None or isinstance(seed, int) else int(list(seed)[0]))
@@ -1121,6 +1195,10 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
                 raise ValueError(f"seed list must have {self.num_envs} entries, got {len(seeds)}")
         if options and "params" in options:
             self.params = coerce_params(self.task, options["params"])
+            if self._native is not None:
+                self._native.set_params(jax.tree_util.tree_leaves(self.params))
+        if self._native is not None:
+            return self._native_reset(seeds)
         self._set_params_dev(jax.device_put(self.params))  # one transfer, not one per step
         self._limit_dev = self._limit_operand()
         keys = _seed_keys(seeds)
@@ -1135,6 +1213,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         return obs, {"state": truth, "_state": np.ones(self.num_envs, dtype=bool)}
 
     def step(self, actions: Any):
+        if self._native is not None:
+            return self._native_step(check_action(actions, self.task.action_size, self.num_envs))
         if self._packed_state is None:
             raise RuntimeError("call reset() before step()")
         a = check_action(actions, self.task.action_size, self.num_envs)
@@ -1177,7 +1257,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
 
         if self._renderer is None:
             self._renderer = Renderer(self.task.render_spec, human=False)
-        st = jax.tree_util.tree_map(lambda x: x[0], self.state)
+        st = self._native_row(0) if self._native is not None else jax.tree_util.tree_map(lambda x: x[0], self.state)
         data = {k: np.asarray(v) for k, v in self.task.render_data(st.task, st.params).items()}
         return self._renderer.draw(data, np.asarray(data["position"])[None])
 
@@ -1190,7 +1270,10 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
     def state(self) -> Any:
         """The batched shell state (leading axis = sub-env), ``params`` and the task's parameter-derived
         constants included (without randomisation the nominal ones, broadcast over the sub-envs: the carry
-        itself then holds neither)."""
+        itself then holds neither). backend="native": numpy arrays, unpacked row by row."""
+        if self._native is not None:
+            rows = [self._native_row(i) for i in range(self.num_envs)]
+            return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *rows)
         st = self._state
         if st is None or not self._shared_params:
             return st
@@ -1202,12 +1285,16 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
     @property
     def carry(self) -> VectorCarry:
         """The env's device state as one pytree (input of the functions from :func:`make_rollout`)."""
+        if self._native is not None:
+            raise RuntimeError("carry, rollout and make_rollout are JAX-only; this vector env has backend='native'")
         if self._packed_state is None:
             raise RuntimeError("call reset() before using the carry")
         return VectorCarry(self._keys, self._state, self._needs_reset, self._params_dev)
 
     @carry.setter
     def carry(self, value: VectorCarry) -> None:
+        if self._native is not None:
+            raise RuntimeError("carry, rollout and make_rollout are JAX-only; this vector env has backend='native'")
         keys, state, needs_reset, params = VectorCarry(*value)
         self._keys, self._state, self._needs_reset = keys, state, needs_reset
         self._set_params_dev(params)
@@ -1221,6 +1308,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         calls of :meth:`step` with the policy's actions; returns a :class:`Rollout` of JAX arrays (K, N, ...).
         The jitted function is cached per (policy_fn, num_steps): pass the same function object each time.
         """
+        if self._native is not None:
+            raise RuntimeError("carry, rollout and make_rollout are JAX-only; this vector env has backend='native'")
         if self._packed_state is None:
             raise RuntimeError("call reset() before rollout()")
         cache = self.__dict__.setdefault("_rollout_fns", {})

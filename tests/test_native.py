@@ -290,3 +290,80 @@ def test_native_backend_errors_are_clear(monkeypatch):
     monkeypatch.setenv("CC", "/nonexistent/cc")
     with pytest.raises(RuntimeError, match="C compiler"):
         gym.make("QuadHover-v0", backend="native")
+
+
+# --- the native vector env ------------------------------------------------------------------------------------
+@pytest.mark.parametrize("env_id", ["QuadHover-v0", "ROVStationKeep-v0"])
+def test_native_vector_sub_env_is_the_native_single_env_bit_for_bit(env_id):
+    """Sub-env i of ``make_vec(..., backend="native")`` reset with seed s is the native single env reset with
+    s + i, NEXT_STEP autoreset included (the call after an episode end resets from the carried key)."""
+    n, steps = 3, 200
+    venv = gym.make_vec(env_id, num_envs=n, backend="native")
+    shape = venv.single_action_space.shape
+    acts = np.random.default_rng(5).uniform(-1, 1, (steps, n) + shape).astype(np.float32)
+    obs, info = venv.reset(seed=11)
+    vec = [(obs, np.zeros(n), np.zeros(n, bool), np.zeros(n, bool), info["state"])]
+    for a in acts:
+        o, r, te, tr, inf = venv.step(a)
+        vec.append((o, r, te, tr, inf["state"]))
+    ends = 0
+    for i in range(n):
+        env = gym.make(env_id, backend="native", max_episode_steps=venv.unwrapped.max_episode_steps)
+        o, inf = env.reset(seed=11 + i)
+        np.testing.assert_array_equal(vec[0][0][i], o)
+        np.testing.assert_array_equal(vec[0][4][i], inf["state"])
+        pending = False
+        for k, a in enumerate(acts):
+            if pending:
+                o, inf = env.reset()
+                r, te, tr, pending = 0.0, False, False, False
+            else:
+                o, r, te, tr, inf = env.step(a[i])
+                pending = te or tr
+                ends += pending
+            got = vec[k + 1]
+            np.testing.assert_array_equal(got[0][i], o)
+            assert (got[1][i], got[2][i], got[3][i]) == (r, te, tr), (i, k)
+            np.testing.assert_array_equal(got[4][i], inf["state"])
+    assert ends >= 2  # the autoreset path was exercised
+
+
+def test_native_vector_follows_the_jax_vector_env_and_its_time_limit():
+    n = 3
+    jx = gym.make_vec("AUVDepth-v0", num_envs=n, max_episode_steps=5)
+    nv = gym.make_vec("AUVDepth-v0", num_envs=n, max_episode_steps=5, backend="native")
+    oj, _ = jx.reset(seed=2)
+    on, _ = nv.reset(seed=2)
+    np.testing.assert_allclose(on, oj, rtol=1e-4, atol=1e-4)
+    acts = np.random.default_rng(6).uniform(-1, 1, (12, n) + jx.single_action_space.shape).astype(np.float32)
+    for k, a in enumerate(acts):
+        sj, sn = jx.step(a), nv.step(a)
+        np.testing.assert_allclose(sn[0], sj[0], rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(sn[1], sj[1], rtol=1e-4, atol=1e-4)
+        for j in (2, 3):
+            np.testing.assert_array_equal(sn[j], sj[j])
+        assert set(sn[4]) == set(sj[4]) and all(np.asarray(sn[4][key]).dtype == np.asarray(sj[4][key]).dtype
+                                                for key in sj[4])
+        assert sn[3].all() == (k % 6 == 4)  # truncated at the 5th step, reset at the 6th
+
+
+def test_native_vector_divergence_state_render_and_errors():
+    venv = gym.make_vec("QuadHover-v0", num_envs=2, backend="native", wind_speed=1e4, render_mode="rgb_array")
+    venv.reset(seed=1)
+    for _ in range(200):
+        obs, r, term, trunc, info = venv.step(np.zeros((2, 4), np.float32))
+        assert np.all(np.isfinite(obs)) and np.all(np.isfinite(r))
+        if trunc.all():
+            break
+    assert trunc.all() and info["diverged"].all() and not term.any()
+    st = venv.unwrapped.state
+    assert np.asarray(st.t).shape == (2,)
+    assert venv.render().ndim == 3
+    with pytest.raises(ValueError, match=r"sub-envs \[1\]"):
+        venv.step(np.array([[0.0] * 4, [np.nan] * 4]))
+    with pytest.raises(RuntimeError, match="JAX-only"):
+        venv.unwrapped.rollout(lambda p, o, k: o[:, :4], 3)
+    with pytest.raises(ValueError, match="NEXT_STEP"):
+        gym.make_vec("QuadHover-v0", num_envs=2, backend="native", autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+    with pytest.raises(ValueError, match="'jax' or 'native'.*'numpy'"):
+        gym.make_vec("QuadHover-v0", num_envs=2, backend="numpy")
