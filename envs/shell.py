@@ -801,6 +801,11 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
     ``num_shards``: split the batch over that many local devices (:mod:`sixdof.envs.sharding`; default 1: on
     the 2-core CPU two host devices were slower than one). On a CPU, JAX has one device unless
     :func:`sixdof.envs.sharding.use_cpu_devices` was called before its first computation.
+
+    ``backend="native"``: no JAX at run time; the single native env's compiled C step and reset run over the
+    batch in one C loop on the CPU cores (:mod:`sixdof.envs.native_vector`; NEXT_STEP autoreset only, no
+    sharding; ``carry``/``rollout`` are JAX-only). Sub-env i then equals ``gym.make(id, backend="native")``
+    reset with seed + i bit for bit.
     """
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 25, "autoreset_mode": None}
