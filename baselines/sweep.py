@@ -442,9 +442,9 @@ def _build_spec(args: argparse.Namespace, argv: Sequence[str]) -> dict[str, Any]
     for point in points:
         hp = _or_cli(f"--grid {_show(point)}: " if point else "--hyperparams: ", tr.load_hyperparams, args.algo,
                      args.env, {**overrides, **point})
-        if "backend" in env_kwargs and hp.get("vec_env", "native") == "native":
-            raise tr.CLIError("--env-kwargs backend: the native vector env (vec_env: native) runs on JAX only; "
-                              "use --hyperparams vec_env:dummy for another backend")
+        if env_kwargs.get("backend", "jax") not in ("jax", "native") and hp.get("vec_env", "native") == "native":
+            raise tr.CLIError(f"--env-kwargs backend={env_kwargs['backend']!r}: the native vector env (vec_env: "
+                              "native) runs on backend 'jax' or 'native'; use --hyperparams vec_env:dummy for another backend")
         ekw = {**(hp.get("env_kwargs") or {}), **env_kwargs}
         key = json.dumps(ekw, sort_keys=True, default=repr)
         if key not in checked:  # the YAML entry's (or the grid's) env_kwargs under the command line's

@@ -1170,9 +1170,9 @@ def _main(argv: list[str]) -> TrainResult | dict[str, float]:
     except ValueError as exc:
         raise CLIError(f"--hyperparams: {exc}") from None
     _check_hyperparams(args.algo, overrides)
-    if "backend" in env_kwargs and hp.get("vec_env", "native") == "native":
-        raise CLIError("--env-kwargs backend: the native vector env (vec_env: native) runs on JAX only; "
-                       "use --hyperparams vec_env:dummy for another backend")
+    if env_kwargs.get("backend", "jax") not in ("jax", "native") and hp.get("vec_env", "native") == "native":
+        raise CLIError(f"--env-kwargs backend={env_kwargs['backend']!r}: the native vector env (vec_env: native) "
+                       "runs on backend 'jax' or 'native'; use --hyperparams vec_env:dummy for another backend")
     yaml_kwargs = {k: v for k, v in (hp.get("env_kwargs") or {}).items() if k not in env_kwargs}
     if yaml_kwargs:  # the YAML entry's env_kwargs, with the command line's on top
         check_env_kwargs(args.env, {**yaml_kwargs, **env_kwargs}, label=f"env_kwargs of the {args.algo} YAML entry")

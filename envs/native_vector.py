@@ -4,8 +4,9 @@
 and reset traced and compiled to C) and runs its step and reset for all sub-envs in one call of a small C batch
 runner, parallel over the CPU's cores with OpenMP when the compiler has it (``$OMP_NUM_THREADS`` caps the
 threads). The state of the whole batch lives in numpy arrays, one row per sub-env, double-buffered so a step
-copies no state. Autoreset is Gymnasium's NEXT_STEP: the call after an episode end resets that sub-env from
-its carried key (as a single env's ``reset()`` does) and returns its first observation with reward 0.
+copies no state. Autoreset NEXT_STEP (Gymnasium's default): the call after an episode end resets that sub-env
+from its carried key (as a single env's ``reset()`` does) and returns its first observation with reward 0;
+SAME_STEP: the ending step resets it at once and puts the last observation in ``info["final_obs"]``.
 Sub-env i equals a native single env reset with ``seed + i`` (then ``reset()`` at each episode end) bit for bit,
 and the JAX vector env to float rounding.
 """
@@ -119,6 +120,13 @@ class NativeBatch:
         self.seed_keys[...] = keys
         self._calls[("seed", self._cur)](self.num_envs, None, 1)
         self._cur = 1 - self._cur
+
+    def reset_done(self, done: np.ndarray) -> None:
+        """SAME_STEP: the sub-envs ``done`` reset right after their step, from their new key (``reset_obs``)."""
+        mask = np.ascontiguousarray(done, dtype=np.uint8)
+        self._calls[("reset", self._cur)](self.num_envs, mask, 1)
+        for cur, nxt in zip(self._bufs[self._cur], self._bufs[1 - self._cur]):
+            cur[done] = nxt[done]  # only those rows were written: keep the others where they are
 
     def step(self, actions: np.ndarray, needs_reset: np.ndarray) -> None:
         """Sub-envs with ``needs_reset`` reset (``reset_obs``/``reset_truth``), the others step (``packed``)."""

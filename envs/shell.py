@@ -803,8 +803,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
     :func:`sixdof.envs.sharding.use_cpu_devices` was called before its first computation.
 
     ``backend="native"``: no JAX at run time; the single native env's compiled C step and reset run over the
-    batch in one C loop on the CPU cores (:mod:`sixdof.envs.native_vector`; NEXT_STEP autoreset only, no
-    sharding; ``carry``/``rollout`` are JAX-only). Sub-env i then equals ``gym.make(id, backend="native")``
+    batch in one C loop on the CPU cores (:mod:`sixdof.envs.native_vector`; no sharding; ``carry``/``rollout``
+    are JAX-only). Sub-env i then equals ``gym.make(id, backend="native")``
     reset with seed + i bit for bit.
     """
 
@@ -1121,11 +1121,9 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
 
     def _init_native(self, randomize: Any, divergence_reward: float, noise_stream: str, num_shards: Any) -> None:
         """backend="native": a single native env's compiled step and reset run over the batch in C
-        (:class:`~sixdof.envs.native_vector.NativeBatch`); NEXT_STEP autoreset, no sharding."""
+        (:class:`~sixdof.envs.native_vector.NativeBatch`); no sharding."""
         from sixdof.envs.native_vector import NativeBatch
 
-        if self.autoreset_mode != gym.vector.AutoresetMode.NEXT_STEP:
-            raise ValueError(f"backend='native' vector envs autoreset NEXT_STEP only, got {self.autoreset_mode}")
         if num_shards not in (None, 1):
             raise ValueError(f"backend='native' does not shard (it threads over the CPU cores), got num_shards={num_shards}")
         self.num_shards = 1
@@ -1176,15 +1174,23 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             t[needs] = 0
         limit = self.max_episode_steps
         truncated = diverged | ((t >= int(limit)) if limit is not None else False)
-        self._native_needs = terminated | truncated
         mask = np.ones(self.num_envs, dtype=bool)
         info: dict[str, Any] = {}
+        space = self.single_observation_space  # clipped in place (obs is this call's own float32 copy)
+        np.minimum(np.maximum(obs, space.low, out=obs), space.high, out=obs)
+        done = terminated | truncated
+        if self.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP:
+            info["final_obs"], info["_final_obs"] = obs.copy(), done  # every step, as the JAX vector env
+            if done.any():
+                batch.reset_done(done)
+                obs[done] = np.minimum(np.maximum(batch.reset_obs[done], space.low), space.high)
+                t[done] = 0
+        else:
+            self._native_needs = done
         for j, k in enumerate(self.task.info_keys):
             info[k] = values[:, j] > 0.5 if k in self._bool_keys else np.ascontiguousarray(values[:, j])
             info["_" + k] = mask
         info.update({"state": truth, "_state": mask, "diverged": diverged, "_diverged": mask})
-        space = self.single_observation_space  # clipped in place (obs is this call's own float32 copy)
-        np.minimum(np.maximum(obs, space.low, out=obs), space.high, out=obs)
         return obs, reward, terminated, truncated, info
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):

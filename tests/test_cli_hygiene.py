@@ -74,6 +74,7 @@ def test_env_kwargs_checked_against_the_env():
     ("train", ["--env", ENV, "--env-kwargs", "wind_speed"], "expected KEY=VALUE"),
     ("train", ["--env", ENV, "--hyperparams", "lerning_rate:1e-3"], "unknown key 'lerning_rate'"),
     ("train", ["--env", ENV, "--timesteps", "-5"], "--timesteps must be"),
+    ("train", ["--env", ENV, "--env-kwargs", "backend=numpy"], "backend='numpy': the native vector env"),
     ("train", ["--algo", "a2c"], "invalid choice"),
     ("evaluate", ["--env", "Nope-v0"], "unknown env id 'Nope-v0'"),
     ("evaluate", ["--env", ENV, "--env-kwargs", "wnd_speed=2"], "unknown key 'wnd_speed'"),

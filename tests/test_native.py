@@ -347,6 +347,34 @@ def test_native_vector_follows_the_jax_vector_env_and_its_time_limit():
         assert sn[3].all() == (k % 6 == 4)  # truncated at the 5th step, reset at the 6th
 
 
+def test_native_vector_same_step_autoreset_follows_the_jax_vector_env():
+    """SAME_STEP (the SB3 adapter's mode): the ending step resets at once, its last observation in final_obs."""
+    from sixdof.wrappers.sb3 import make_sb3_vec_env
+
+    mode = gym.vector.AutoresetMode.SAME_STEP
+    n = 3
+    jx = gym.make_vec("QuadHover-v0", num_envs=n, autoreset_mode=mode)
+    nv = gym.make_vec("QuadHover-v0", num_envs=n, autoreset_mode=mode, backend="native")
+    np.testing.assert_allclose(nv.reset(seed=4)[0], jx.reset(seed=4)[0], rtol=1e-4, atol=1e-4)
+    acts = np.random.default_rng(7).uniform(-1, 1, (60, n, 4)).astype(np.float32)
+    ends = 0
+    for a in acts:
+        sj, sn = jx.step(a), nv.step(a)
+        np.testing.assert_allclose(sn[0], sj[0], rtol=1e-4, atol=1e-4)
+        for j in (2, 3):
+            np.testing.assert_array_equal(sn[j], sj[j])
+        assert set(sn[4]) == set(sj[4])
+        if "final_obs" in sj[4]:
+            ends += 1
+            np.testing.assert_array_equal(sn[4]["_final_obs"], sj[4]["_final_obs"])
+            np.testing.assert_allclose(sn[4]["final_obs"], sj[4]["final_obs"], rtol=1e-4, atol=1e-4)
+    assert ends >= 2
+    sb3 = make_sb3_vec_env("QuadHover-v0", 2, seed=0, backend="native")
+    obs = sb3.reset()
+    obs, rew, dones, infos = sb3.step(np.zeros((2, 4), np.float32))
+    assert obs.shape == (2, 25) and len(infos) == 2
+
+
 def test_native_vector_divergence_state_render_and_errors():
     venv = gym.make_vec("QuadHover-v0", num_envs=2, backend="native", wind_speed=1e4, render_mode="rgb_array")
     venv.reset(seed=1)
@@ -363,7 +391,7 @@ def test_native_vector_divergence_state_render_and_errors():
         venv.step(np.array([[0.0] * 4, [np.nan] * 4]))
     with pytest.raises(RuntimeError, match="JAX-only"):
         venv.unwrapped.rollout(lambda p, o, k: o[:, :4], 3)
-    with pytest.raises(ValueError, match="NEXT_STEP"):
-        gym.make_vec("QuadHover-v0", num_envs=2, backend="native", autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+    with pytest.raises(ValueError, match="num_shards"):
+        gym.make_vec("QuadHover-v0", num_envs=2, backend="native", num_shards=2)
     with pytest.raises(ValueError, match="'jax' or 'native'.*'numpy'"):
         gym.make_vec("QuadHover-v0", num_envs=2, backend="numpy")
