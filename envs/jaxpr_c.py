@@ -62,8 +62,8 @@ static inline void sd_threefry2x32(uint32_t k1, uint32_t k2, uint32_t x1, uint32
   out[0] = a; out[1] = b;
 }
 /* erfinv: Giles (2010), "Approximating the erfinv function", single-precision polynomials in w = -log(1 - x^2)
-   (as XLA's f32 erf_inv); in double, that estimate refined by two Newton steps on erf (quadratic: ~1e-7 ->
-   1e-14 -> rounding). |x| = 1 gives +-inf, |x| > 1 NaN. */
+   (as XLA's f32 erf_inv; evaluated in double, then rounded); in double, that estimate refined by two Newton
+   steps on erf (quadratic: ~1e-7 -> 1e-14 -> rounding). |x| = 1 gives +-inf, |x| > 1 NaN. */
 static inline double sd_erfinv_giles(double x) {
   double w = -log1p(-x * x), p;
   if (w < 5.0) {
@@ -81,19 +81,7 @@ static inline double sd_erfinv_giles(double x) {
 }
 static inline float sd_erfinvf(float x) {
   if (fabsf(x) >= 1.0f) return fabsf(x) == 1.0f ? x * INFINITY : NAN;
-  float w = -log1pf(-x * x), p;
-  if (w < 5.0f) {
-    w = w - 2.5f;
-    p = 2.81022636e-08f; p = 3.43273939e-07f + p * w; p = -3.5233877e-06f + p * w; p = -4.39150654e-06f + p * w;
-    p = 0.00021858087f + p * w; p = -0.00125372503f + p * w; p = -0.00417768164f + p * w; p = 0.246640727f + p * w;
-    p = 1.50140941f + p * w;
-  } else {
-    w = sqrtf(w) - 3.0f;
-    p = -0.000200214257f; p = 0.000100950558f + p * w; p = 0.00134934322f + p * w; p = -0.00367342844f + p * w;
-    p = 0.00573950773f + p * w; p = -0.0076224613f + p * w; p = 0.00943887047f + p * w; p = 1.00167406f + p * w;
-    p = 2.83297682f + p * w;
-  }
-  return p * x;
+  return (float)sd_erfinv_giles((double)x);
 }
 static inline double sd_erfinv(double x) {
   if (fabs(x) >= 1.0) return fabs(x) == 1.0 ? x * INFINITY : NAN;
@@ -127,6 +115,13 @@ def _shape(aval: Any) -> tuple[int, ...]:
 
 def _is_float(dt: str) -> bool:
     return dt in ("float32", "float64")
+
+
+def _pick(dt: str, op: str) -> Callable[[str, str], str]:
+    """max (op ">") or min ("<") of two C scalars; for floats NaN-propagating, as XLA's maximum/minimum."""
+    if _is_float(dt):
+        return lambda a, b: f"(({a} != {a} || {a} {op} {b}) ? {a} : {b})"
+    return lambda a, b: f"({a} {op} {b} ? {a} : {b})"
 
 
 def _literal(value: Any, dt: str) -> str:
@@ -256,18 +251,18 @@ class _Translator:
     def p_rem(self, ins, p, avals):
         dt = _dt(avals[0])
         if _is_float(dt):
-            fn = "fmodf" if dt == "float32" else "fmod"
-            return self.elementwise(dt, lambda a, b: f"{fn}({a}, {b})", *ins)
+            return self._libm2("fmod", ins, avals)
         return self.elementwise(dt, lambda a, b: f"({b} != 0 ? {a} % {b} : {a})", *ins)
 
     def p_pow(self, ins, p, avals):
-        dt = _dt(avals[0])
-        fn = "powf" if dt == "float32" else "pow"
-        return self.elementwise(dt, lambda a, b: f"{fn}({a}, {b})", *ins)
+        return self._libm2("pow", ins, avals)
 
     def p_atan2(self, ins, p, avals):
+        return self._libm2("atan2", ins, avals)
+
+    def _libm2(self, name: str, ins, avals):
         dt = _dt(avals[0])
-        fn = "atan2f" if dt == "float32" else "atan2"
+        fn = name + ("f" if dt == "float32" else "")
         return self.elementwise(dt, lambda a, b: f"{fn}({a}, {b})", *ins)
 
     def p_neg(self, ins, p, avals):
@@ -286,16 +281,10 @@ class _Translator:
         return self.elementwise(dt, lambda a: f"({a} > 0 ? {one} : ({a} < 0 ? -{one} : {a}))", *ins)
 
     def p_max(self, ins, p, avals):
-        dt = _dt(avals[0])
-        if _is_float(dt):  # NaN-propagating, as XLA's maximum
-            return self.elementwise(dt, lambda a, b: f"(({a} != {a} || {a} > {b}) ? {a} : {b})", *ins)
-        return self.elementwise(dt, lambda a, b: f"({a} > {b} ? {a} : {b})", *ins)
+        return self.elementwise(_dt(avals[0]), _pick(_dt(avals[0]), ">"), *ins)
 
     def p_min(self, ins, p, avals):
-        dt = _dt(avals[0])
-        if _is_float(dt):
-            return self.elementwise(dt, lambda a, b: f"(({a} != {a} || {a} < {b}) ? {a} : {b})", *ins)
-        return self.elementwise(dt, lambda a, b: f"({a} < {b} ? {a} : {b})", *ins)
+        return self.elementwise(_dt(avals[0]), _pick(_dt(avals[0]), "<"), *ins)
 
     def p_clamp(self, ins, p, avals):
         lo, x, hi = ins
@@ -588,14 +577,10 @@ class _Translator:
         return self._reduce(ins, p, avals, lambda a, b: f"({a} * {b})")
 
     def p_reduce_max(self, ins, p, avals):
-        if _is_float(_dt(avals[0])):
-            return self._reduce(ins, p, avals, lambda a, b: f"(({a} != {a} || {a} > {b}) ? {a} : {b})")
-        return self._reduce(ins, p, avals, lambda a, b: f"({a} > {b} ? {a} : {b})")
+        return self._reduce(ins, p, avals, _pick(_dt(avals[0]), ">"))
 
     def p_reduce_min(self, ins, p, avals):
-        if _is_float(_dt(avals[0])):
-            return self._reduce(ins, p, avals, lambda a, b: f"(({a} != {a} || {a} < {b}) ? {a} : {b})")
-        return self._reduce(ins, p, avals, lambda a, b: f"({a} < {b} ? {a} : {b})")
+        return self._reduce(ins, p, avals, _pick(_dt(avals[0]), "<"))
 
     def p_reduce_and(self, ins, p, avals):
         return self._reduce(ins, p, avals, lambda a, b: f"({a} & {b})")
