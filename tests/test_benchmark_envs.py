@@ -29,10 +29,11 @@ def test_rate_table_has_the_quad_ratio_column(capsys):
     print_rate_table([REFERENCE_ID, "AUVDepth-v0"], [2], repeats=1, min_time=0.01)
     lines = capsys.readouterr().out.splitlines()
     header = [c.strip() for c in lines[-4].split("|")[1:-1]]
-    assert header[-1] == f"{REFERENCE_ID} / id at N=2" and header[-2] == "make_vec N=2"
+    assert header[-1] == f"{REFERENCE_ID} / id at N=2" and header[-2] == "make_vec native N=2"
+    assert header[-3] == "make_vec N=2"  # the ratio is of the JAX vector envs
     rows = {cells[0]: cells for cells in ([c.strip() for c in line.split("|")[1:-1]] for line in lines[-2:])}
     assert rows[REFERENCE_ID][-1] == "1.00x"
-    quad, auv = (float(rows[i][-2].replace(",", "")) for i in (REFERENCE_ID, "AUVDepth-v0"))
+    quad, auv = (float(rows[i][-3].replace(",", "")) for i in (REFERENCE_ID, "AUVDepth-v0"))
     assert rows["AUVDepth-v0"][-1].endswith("x")
     assert float(rows["AUVDepth-v0"][-1][:-1]) == pytest.approx(quad / auv, abs=0.006)  # the rates print rounded
     assert all(float(c.replace(",", "")) > 0 for c in rows["AUVDepth-v0"][2:-1])
