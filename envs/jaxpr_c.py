@@ -230,9 +230,11 @@ class _Translator(StructuredRules):
             return _Value(res.exprs, "key")
 
         def pick(c: str, *xs: str) -> str:
+            if pred.dtype == "bool":
+                return f"({c} ? {xs[1]} : {xs[0]})"
             expr = xs[-1]
             for i in range(len(xs) - 2, -1, -1):
-                expr = f"({c} == {i} ? {xs[i]} : {expr})" if pred.dtype != "bool" else f"({c} ? {xs[1]} : {xs[0]})"
+                expr = f"({c} == {i} ? {xs[i]} : {expr})"
             return expr
 
         return self.elementwise(dt, pick, pred, *cases)

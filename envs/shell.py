@@ -442,6 +442,14 @@ def _obs_space(task: Any, batch: int | None = None) -> spaces.Box:
     return spaces.Box(low, high, dtype=np.float32)
 
 
+def split_step_output(task: Any, packed: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The columns of the single-env step's packed output (last axis; see ``SixDofEnv._make_step_fn``):
+    obs, reward, terminated (bool), diverged (bool), info values (in ``task.info_keys`` order), truth."""
+    n_obs, n_info = task.obs_size, len(task.info_keys)
+    return (packed[..., :n_obs], packed[..., n_obs], packed[..., n_obs + 1] > 0.5, packed[..., n_obs + 2] > 0.5,
+            packed[..., n_obs + 3 : n_obs + 3 + n_info], packed[..., n_obs + 3 + n_info :])
+
+
 def _to_obs(obs: Any, space: spaces.Box) -> np.ndarray:
     # = np.clip (the step never returns NaN: a diverged step keeps its last valid observation)
     return np.minimum(np.maximum(np.asarray(obs, dtype=np.float32), space.low), space.high)
@@ -528,9 +536,14 @@ class SixDofEnv(gym.Env):
             cached = _JIT_CACHE.get(key)
             if cached is not None:
                 self._step_fn = cached[1]
-                if self.backend == "native":
-                    self._step_fn = self._native_step(key, self._step_fn)
-                return
+        if self._step_fn is None:
+            self._step_fn = self._jit_step(packer, key)
+        if self.backend == "native":
+            self._step_fn = self._native_compiled(key, self._step_fn, self._key, self._flat,
+                                                  np.zeros(self.task.action_size, np.float32))
+
+    def _jit_step(self, packer: Any, key: tuple | None) -> Any:
+        """The jitted step on the packed state (cached under ``key``)."""
         info_keys = tuple(self.task.info_keys)
 
         def step_flat(key, flat, action):
@@ -546,12 +559,11 @@ class SixDofEnv(gym.Env):
             ])
             return key, new_flat, packed
 
-        self._step_fn = jax.jit(step_flat)
+        step_fn = jax.jit(step_flat)
         if key is not None:
-            _JIT_CACHE[self._cache_key] = (self._reset_fn, None)  # type: ignore[index]  # guarded by the if above
-            _JIT_CACHE[key] = (self._reset_fn, self._step_fn)
-        if self.backend == "native":
-            self._step_fn = self._native_step(key, self._step_fn)
+            _JIT_CACHE[self._cache_key] = (self._reset_fn, None)  # type: ignore[index]  # key is set only with it
+            _JIT_CACHE[key] = (self._reset_fn, step_fn)
+        return step_fn
 
     def _native_setup(self, params: Any) -> None:
         """backend="native", first reset: the step and reset compiled to C from the traced shapes alone (no XLA
@@ -567,37 +579,31 @@ class SixDofEnv(gym.Env):
         """The reset as compiled C returning (key, packed state, obs, truth); None when it does not translate
         (the JAX reset then stays in use)."""
         from sixdof.envs.jaxpr_c import UnsupportedPrimitive
-        from sixdof.envs.native import NativeFunction
+
+        task = self.task
+
+        def reset_out(k: Any, p: Any) -> Any:
+            k, flat, state = self._reset_flat(k, p)
+            return k, flat, state.obs, task.truth(state.task)
 
         key = None if self._cache_key is None else self._cache_key + ("native reset",)
-        cached = _NATIVE_CACHE.get(key) if key is not None else None
-        if cached is None:
-            task = self.task
+        try:
+            return self._native_compiled(key, reset_out, self._key, params)
+        except UnsupportedPrimitive as e:
+            gym.logger.warn(f"sixdof: backend='native' resets with JAX ({e})")
+            return None
 
-            def reset_out(k: Any, p: Any) -> Any:
-                k, flat, state = self._reset_flat(k, p)
-                return k, flat, state.obs, task.truth(state.task)
-
-            try:
-                cached = NativeFunction(reset_out, self._key, params)
-            except UnsupportedPrimitive as e:
-                gym.logger.warn(f"sixdof: backend='native' resets with JAX ({e})")
-                cached = False
-            if key is not None:
-                _NATIVE_CACHE[key] = cached
-        return cached.spawn() if isinstance(cached, NativeFunction) else None
-
-    def _native_step(self, key: tuple | None, jax_step: Any) -> Any:
-        """``jax_step`` traced and compiled to C (:class:`~sixdof.envs.native.NativeFunction`), once per key."""
+    def _native_compiled(self, key: tuple | None, fn: Any, *example: Any) -> Any:
+        """``fn`` traced at ``example`` and compiled to C (:class:`~sixdof.envs.native.NativeFunction`), once
+        per cache key; this env gets its own caller (buffers) of it."""
         from sixdof.envs.native import NativeFunction
 
-        cached = _NATIVE_CACHE.get(key) if key is not None else None
-        if cached is None:
-            example = (self._key, self._flat, np.zeros(self.task.action_size, np.float32))
-            cached = NativeFunction(jax_step, *example)
+        compiled = _NATIVE_CACHE.get(key) if key is not None else None
+        if compiled is None:
+            compiled = NativeFunction(fn, *example)  # UnsupportedPrimitive propagates (nothing cached)
             if key is not None:
-                _NATIVE_CACHE[key] = cached
-        return cached.spawn()
+                _NATIVE_CACHE[key] = compiled
+        return compiled.spawn()
 
     # -- gymnasium API ---------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -616,25 +622,23 @@ class SixDofEnv(gym.Env):
             if self._native_reset is not None:
                 self._key, self._flat, obs, truth = self._native_reset(self._key, params)
                 self._state = None
-                self._trajectory = []
-                if self.render_mode is not None:
-                    self._record()
-                return _to_obs(obs, self.observation_space), {"state": truth.astype(np.float64), "diverged": np.False_}
-            self._key, self._flat, self._state = self._reset_fn(self._key, params)
-            if self.backend == "native":  # the native step runs on numpy arrays
-                self._key, self._flat = np.asarray(self._key), jax.tree_util.tree_map(np.asarray, self._flat)
-            if self._step_fn is None:
-                self._make_step_fn(self._state)
+            else:
+                self._key, self._flat, self._state = self._reset_fn(self._key, params)
+                if self.backend == "native":  # the native step runs on numpy arrays
+                    self._key, self._flat = np.asarray(self._key), jax.tree_util.tree_map(np.asarray, self._flat)
+                if self._step_fn is None:
+                    self._make_step_fn(self._state)
         else:
             rn, ru, _, _ = self._core.sizes(params)
             self._state = self._core.reset_samples(
                 params, self.np_random.standard_normal(rn), self.np_random.uniform(size=ru)
             )
+        if self._state is not None:
+            obs, truth = self._state.obs, self.task.truth(self._state.task)
         self._trajectory = []
         if self.render_mode is not None:
             self._record()
-        obs = _to_obs(self._state.obs, self.observation_space)
-        return obs, {"state": np.asarray(self.task.truth(self._state.task), dtype=np.float64), "diverged": np.False_}
+        return _to_obs(obs, self.observation_space), {"state": np.asarray(truth, dtype=np.float64), "diverged": np.False_}
 
     def step(self, action: Any):
         if self._state is None and self._flat is None:
@@ -643,16 +647,10 @@ class SixDofEnv(gym.Env):
         if self.backend in ("jax", "native"):
             self._key, self._flat, packed = self._step_fn(self._key, self._flat, a)
             self._state = None  # materialised lazily (see the ``state`` property)
-            packed = np.asarray(packed, dtype=np.float64)
-            n_obs, n_info = self.task.obs_size, len(self.task.info_keys)
-            out = {
-                "obs": packed[:n_obs],
-                "reward": packed[n_obs],
-                "terminated": packed[n_obs + 1] > 0.5,
-                "diverged": packed[n_obs + 2] > 0.5,
-                "info": dict(zip(self.task.info_keys, packed[n_obs + 3 : n_obs + 3 + n_info])),
-                "truth": packed[n_obs + 3 + n_info :],
-            }
+            obs, reward, terminated, diverged_flag, values, truth = split_step_output(
+                self.task, np.asarray(packed, dtype=np.float64))
+            out: dict[str, Any] = {"obs": obs, "reward": reward, "terminated": terminated, "diverged": diverged_flag,
+                   "info": dict(zip(self.task.info_keys, values)), "truth": truth}
         else:
             _, _, sn, su = self._core.sizes(self.params)
             self._state, out = self._core.step_samples(
@@ -1135,34 +1133,32 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         self._native_single = single
         self._native = NativeBatch(single._step_fn, single._native_reset, self.num_envs)
         self._native.set_params(jax.tree_util.tree_leaves(self.params))
-        self._native_t = np.zeros(self.num_envs, np.int64)
+        self._native_t: np.ndarray | None = None  # steps since reset per sub-env (set by reset)
         self._native_needs = np.zeros(self.num_envs, bool)
 
     def _native_row(self, i: int) -> Any:
         """Sub-env ``i``'s shell state (numpy), unpacked from its row of the native batch."""
-        if self._native is None or self._native_t is None:
+        if self._native_t is None:
             raise RuntimeError("call reset() first")
         return self._native_single._packer.unpack(tuple(leaf[i] for leaf in self._native.state_rows[1:]))
 
     def _native_reset(self, seeds: list[int]) -> Any:
         batch = self._native
         batch.reset_all(np.asarray(_seed_keys(seeds)))
-        self._native_t[:] = 0
+        self._native_t = np.zeros(self.num_envs, np.int64)
         self._native_needs[:] = False
         obs = _to_obs(batch.reset_obs, self.observation_space)
         return obs, {"state": batch.reset_truth.astype(np.float64), "_state": np.ones(self.num_envs, dtype=bool)}
 
     def _native_step(self, a: np.ndarray) -> Any:
         batch, needs, t = self._native, self._native_needs, self._native_t
+        if t is None:
+            raise RuntimeError("call reset() before step()")
         batch.step(a, needs)
-        packed = batch.packed  # the batch's own buffer: every column is copied out below
-        n_obs, n_info = self.task.obs_size, len(self.task.info_keys)
-        obs = packed[:, :n_obs].astype(np.float32)
-        reward = packed[:, n_obs].astype(np.float64)
-        terminated = packed[:, n_obs + 1] > 0.5
-        diverged = packed[:, n_obs + 2] > 0.5
-        values = packed[:, n_obs + 3 : n_obs + 3 + n_info].astype(np.float64)
-        truth = packed[:, n_obs + 3 + n_info :].astype(np.float64)
+        # the batch's own buffer: every column is copied out here
+        obs, reward, terminated, diverged, values, truth = split_step_output(self.task, batch.packed)
+        obs, reward, values, truth = (obs.astype(np.float32), reward.astype(np.float64), values.astype(np.float64),
+                                      truth.astype(np.float64))
         t += 1
         if needs.any():  # the sub-envs reset in this call (reward 0, not done), as the JAX vector env
             obs[needs] = batch.reset_obs[needs]

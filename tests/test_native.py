@@ -391,6 +391,8 @@ def test_native_vector_divergence_state_render_and_errors():
         venv.step(np.array([[0.0] * 4, [np.nan] * 4]))
     with pytest.raises(RuntimeError, match="JAX-only"):
         venv.unwrapped.rollout(lambda p, o, k: o[:, :4], 3)
+    with pytest.raises(RuntimeError, match="reset"):
+        gym.make_vec("QuadHover-v0", num_envs=2, backend="native").step(np.zeros((2, 4), np.float32))
     with pytest.raises(ValueError, match="num_shards"):
         gym.make_vec("QuadHover-v0", num_envs=2, backend="native", num_shards=2)
     with pytest.raises(ValueError, match="'jax' or 'native'.*'numpy'"):
