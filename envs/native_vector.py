@@ -4,11 +4,15 @@
 and reset traced and compiled to C) and runs its step and reset for all sub-envs in one call of a small C batch
 runner, parallel over the CPU's cores with OpenMP when the compiler has it (``$OMP_NUM_THREADS`` caps the
 threads). The state of the whole batch lives in numpy arrays, one row per sub-env, double-buffered so a step
-copies no state. Autoreset NEXT_STEP (Gymnasium's default): the call after an episode end resets that sub-env
-from its carried key (as a single env's ``reset()`` does) and returns its first observation with reward 0;
-SAME_STEP: the ending step resets it at once and puts the last observation in ``info["final_obs"]``.
-Sub-env i equals a native single env reset with ``seed + i`` (then ``reset()`` at each episode end) bit for bit,
-and the JAX vector env to float rounding.
+copies no state. One more C pass turns the step's packed rows into the vector env's outputs (the observation
+clipped to its space, reward, flags, info values and true state; the rows reset in this call take their reset
+observation), so a step costs two C calls and no per-column numpy work.
+
+Autoreset NEXT_STEP (Gymnasium's default): the call after an episode end resets that sub-env from its carried
+key (as a single env's ``reset()`` does) and returns its first observation with reward 0; SAME_STEP: the ending
+step resets it at once and puts the last observation in ``info["final_obs"]``. Sub-env i equals a native single
+env reset with ``seed + i`` (then ``reset()`` at each episode end) bit for bit, and the JAX vector env to float
+rounding.
 """
 
 from __future__ import annotations
@@ -16,61 +20,116 @@ from __future__ import annotations
 import ctypes
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from sixdof.envs.native import NativeBuildError, NativeFunction, _build
 
-__all__ = ["NativeBatch"]
+__all__ = ["NativeBatch", "NativeVectorEngine"]
 
 _RUNNER = r"""
 #include <stdint.h>
 typedef void (*sd_fn)(void **, void **);
-/* fn on every row i with (mask[i] != 0) == want (all rows when mask is 0): argument k of row i at
-   in[k] + i * in_stride[k] bytes (stride 0: shared by all rows). */
-void sd_batch(sd_fn fn, int n, const uint8_t *mask, int want, int nin, void **in, const int64_t *in_stride,
-              int nout, void **out, const int64_t *out_stride) {
+/* one compiled function over the rows: argument k of row i at in[k] + i * in_stride[k] bytes (stride 0: shared
+   by all rows) */
+typedef struct { sd_fn fn; int nin; void **in; const int64_t *in_stride; int nout; void **out;
+                 const int64_t *out_stride; } sd_call;
+
+static void sd_run(const sd_call *c, int64_t i) {
+  void *pi[c->nin > 0 ? c->nin : 1], *po[c->nout > 0 ? c->nout : 1];
+  for (int k = 0; k < c->nin; k++) pi[k] = (char *)c->in[k] + i * c->in_stride[k];
+  for (int k = 0; k < c->nout; k++) po[k] = (char *)c->out[k] + i * c->out_stride[k];
+  c->fn(pi, po);
+}
+
+/* row i runs `masked` when mask[i] != 0 and `other` otherwise (mask 0: every row `other`); a null call skips */
+void sd_batch(int n, const uint8_t *mask, const sd_call *other, const sd_call *masked) {
   #pragma omp parallel for schedule(static)
   for (int i = 0; i < n; i++) {
-    if (mask && ((mask[i] != 0) != want)) continue;
-    void *pi[nin > 0 ? nin : 1], *po[nout > 0 ? nout : 1];
-    for (int k = 0; k < nin; k++) pi[k] = (char *)in[k] + (int64_t)i * in_stride[k];
-    for (int k = 0; k < nout; k++) po[k] = (char *)out[k] + (int64_t)i * out_stride[k];
-    fn(pi, po);
+    const sd_call *c = (mask && mask[i]) ? masked : other;
+    if (c) sd_run(c, i);
   }
 }
+
+static inline float sd_clip(float x, float lo, float hi) { return x < lo ? lo : (x > hi ? hi : x); }
+
+/* The vector env's outputs from the packed step rows [obs | reward | terminated | diverged | info | truth]
+   (width w); the rows with needs[i] take their reset observation and true state, reward 0, no flags, t = 0.
+   t counts the steps since reset (in/out); truncated = diverged or t >= limit (limit < 0: none). */
+#define SD_FINISH(NAME, T)                                                                                      \
+void NAME(int n, int w, int n_obs, int n_info, int n_truth, const T *packed, const T *reset_obs,                \
+          const T *reset_truth, const uint8_t *needs, int64_t *t, int64_t limit, const float *low,              \
+          const float *high, float *obs, double *reward, uint8_t *term, uint8_t *trunc, uint8_t *div,           \
+          double *values, double *truth) {                                                                      \
+  _Pragma("omp parallel for schedule(static)")                                                               \
+  for (int i = 0; i < n; i++) {                                                                                 \
+    float *o = obs + (int64_t)i * n_obs;                                                                        \
+    double *v = values + (int64_t)i * n_info, *s = truth + (int64_t)i * n_truth;                                \
+    if (needs && needs[i]) {                                                                                    \
+      const T *ro = reset_obs + (int64_t)i * n_obs, *rs = reset_truth + (int64_t)i * n_truth;                   \
+      for (int k = 0; k < n_obs; k++) o[k] = sd_clip((float)ro[k], low[k], high[k]);                            \
+      reward[i] = 0.0; term[i] = 0; div[i] = 0; t[i] = 0;                                                       \
+      for (int k = 0; k < n_info; k++) v[k] = 0.0;                                                              \
+      for (int k = 0; k < n_truth; k++) s[k] = (double)rs[k];                                                   \
+    } else {                                                                                                    \
+      const T *row = packed + (int64_t)i * w;                                                                   \
+      for (int k = 0; k < n_obs; k++) o[k] = sd_clip((float)row[k], low[k], high[k]);                           \
+      reward[i] = (double)row[n_obs]; term[i] = row[n_obs + 1] > 0.5; div[i] = row[n_obs + 2] > 0.5;            \
+      t[i] += 1;                                                                                                \
+      for (int k = 0; k < n_info; k++) v[k] = (double)row[n_obs + 3 + k];                                       \
+      for (int k = 0; k < n_truth; k++) s[k] = (double)row[n_obs + 3 + n_info + k];                             \
+    }                                                                                                           \
+    trunc[i] = div[i] || (limit >= 0 && t[i] >= limit);                                                         \
+  }                                                                                                             \
+}
+SD_FINISH(sd_finish_float32, float)
+SD_FINISH(sd_finish_float64, double)
 """
-_RUNNER_FN: Any = None
+_RUNNER_LIB: Any = None
 RUNNER_THREADED: bool | None = None  # whether the batch runner was built with OpenMP
 
 
+class _CCall(ctypes.Structure):
+    _fields_ = [("fn", ctypes.c_void_p), ("nin", ctypes.c_int), ("in_", ctypes.c_void_p), ("in_stride", ctypes.c_void_p),
+                ("nout", ctypes.c_int), ("out", ctypes.c_void_p), ("out_stride", ctypes.c_void_p)]
+
+
 def _runner() -> Any:
-    global _RUNNER_FN, RUNNER_THREADED
-    if _RUNNER_FN is None:
+    global _RUNNER_LIB, RUNNER_THREADED
+    if _RUNNER_LIB is None:
         try:
             lib, RUNNER_THREADED = _build(_RUNNER, ("-fopenmp",)), True
         except NativeBuildError:  # a compiler without OpenMP: one thread
             lib, RUNNER_THREADED = _build(_RUNNER), False
-        fn = ctypes.CDLL(lib).sd_batch
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_int, ctypes.c_void_p,
-                       ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p]
-        fn.restype = None
-        _RUNNER_FN = fn
-    return _RUNNER_FN
+        cdll = ctypes.CDLL(lib)
+        cdll.sd_batch.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        cdll.sd_batch.restype = None
+        for name in ("sd_finish_float32", "sd_finish_float64"):
+            fn = getattr(cdll, name)
+            fn.argtypes = [ctypes.c_int] * 5 + [ctypes.c_void_p] * 5 + [ctypes.c_int64] + [ctypes.c_void_p] * 9
+            fn.restype = None
+        _RUNNER_LIB = cdll
+    return _RUNNER_LIB
 
 
 class _Call:
-    """One prepared batch call: function, argument arrays (rows per sub-env, or shared) and their strides."""
+    """One prepared row function: compiled function, argument arrays (rows per sub-env, or shared) and strides."""
 
     def __init__(self, fn: NativeFunction, ins: list[np.ndarray], shared: list[bool], outs: list[np.ndarray]):
-        self.fn, self.ins, self.outs = fn, ins, outs
+        self.ins, self.outs = ins, outs  # kept alive: the C struct holds their addresses
         self._in = (ctypes.c_void_p * len(ins))(*[a.ctypes.data for a in ins])
         self._out = (ctypes.c_void_p * len(outs))(*[a.ctypes.data for a in outs])
         self._in_stride = np.array([0 if sh else a.strides[0] for a, sh in zip(ins, shared)], np.int64)
         self._out_stride = np.array([a.strides[0] for a in outs], np.int64)
+        self.struct = _CCall(fn.address, len(ins), ctypes.addressof(self._in), self._in_stride.ctypes.data,
+                             len(outs), ctypes.addressof(self._out), self._out_stride.ctypes.data)
 
-    def __call__(self, n: int, mask: np.ndarray | None, want: int) -> None:
-        _runner()(self.fn.address, n, None if mask is None else mask.ctypes.data, want, len(self.ins), self._in,
-                  self._in_stride.ctypes.data, len(self.outs), self._out, self._out_stride.ctypes.data)
+
+def _run(n: int, mask: np.ndarray | None, other: _Call | None, masked: _Call | None) -> None:
+    """Every row runs ``masked`` where ``mask`` (a contiguous bool array; None: nowhere), else ``other``."""
+    _runner().sd_batch(n, None if mask is None else mask.ctypes.data,
+                       None if other is None else ctypes.addressof(other.struct),
+                       None if masked is None else ctypes.addressof(masked.struct))
 
 
 class NativeBatch:
@@ -92,17 +151,15 @@ class NativeBatch:
         self.seed_keys = rows(reset_in[:1])[0]
         self.params = [np.zeros(tuple(s), d) for s, d in reset_in[1:]]
         self.reset_obs, self.reset_truth = rows(reset_out[nstate:])
-        self._step_fn, self._reset_fn = step_fn, reset_fn
-        shared = [False] * (nstate + 1)
+        shared = [False] + [True] * len(self.params)
         self._calls = {}
         for cur in (0, 1):
-            nxt = 1 - cur
-            state_in, state_out = self._bufs[cur], self._bufs[nxt]
-            self._calls[("step", cur)] = _Call(step_fn, state_in + [self.actions], shared, state_out + [self.packed])
-            self._calls[("reset", cur)] = _Call(reset_fn, [state_in[0]] + self.params, [False] + [True] * len(self.params),
-                                               state_out + [self.reset_obs, self.reset_truth])
-            self._calls[("seed", cur)] = _Call(reset_fn, [self.seed_keys] + self.params, [False] + [True] * len(self.params),
-                                              state_out + [self.reset_obs, self.reset_truth])
+            state_in, state_out = self._bufs[cur], self._bufs[1 - cur]
+            reset_outs = state_out + [self.reset_obs, self.reset_truth]
+            self._calls[("step", cur)] = _Call(step_fn, state_in + [self.actions], [False] * (nstate + 1),
+                                               state_out + [self.packed])
+            self._calls[("reset", cur)] = _Call(reset_fn, [state_in[0]] + self.params, shared, reset_outs)
+            self._calls[("seed", cur)] = _Call(reset_fn, [self.seed_keys] + self.params, shared, reset_outs)
         self._cur = 0
         _runner()
 
@@ -118,23 +175,86 @@ class NativeBatch:
     def reset_all(self, keys: np.ndarray) -> None:
         """Every sub-env reset from its key (N, 2): obs/truth in ``reset_obs``/``reset_truth``."""
         self.seed_keys[...] = keys
-        self._calls[("seed", self._cur)](self.num_envs, None, 1)
+        _run(self.num_envs, None, self._calls[("seed", self._cur)], None)
         self._cur = 1 - self._cur
 
     def reset_done(self, done: np.ndarray) -> None:
         """SAME_STEP: the sub-envs ``done`` reset right after their step, from their new key (``reset_obs``)."""
-        mask = np.ascontiguousarray(done, dtype=np.uint8)
-        self._calls[("reset", self._cur)](self.num_envs, mask, 1)
+        _run(self.num_envs, np.ascontiguousarray(done, dtype=bool), None, self._calls[("reset", self._cur)])
         for cur, nxt in zip(self._bufs[self._cur], self._bufs[1 - self._cur]):
             cur[done] = nxt[done]  # only those rows were written: keep the others where they are
 
     def step(self, actions: np.ndarray, needs_reset: np.ndarray) -> None:
         """Sub-envs with ``needs_reset`` reset (``reset_obs``/``reset_truth``), the others step (``packed``)."""
         self.actions[...] = actions
-        mask = np.ascontiguousarray(needs_reset, dtype=np.uint8)
-        if mask.any():
-            self._calls[("reset", self._cur)](self.num_envs, mask, 1)
-            self._calls[("step", self._cur)](self.num_envs, mask, 0)
-        else:
-            self._calls[("step", self._cur)](self.num_envs, None, 0)
+        mask = np.ascontiguousarray(needs_reset, dtype=bool)
+        _run(self.num_envs, mask if mask.any() else None, self._calls[("step", self._cur)],
+             self._calls[("reset", self._cur)])
         self._cur = 1 - self._cur
+
+
+class NativeVectorEngine:
+    """What a ``backend="native"`` :class:`~sixdof.envs.shell.SixDofVectorEnv` runs: reset, step (with the
+    autoreset), and the rows' shell state, on a :class:`NativeBatch` built from the compiled functions of
+    ``single`` (a native :class:`~sixdof.envs.shell.SixDofEnv` already reset once)."""
+
+    def __init__(self, single: Any, num_envs: int, autoreset_mode: gym.vector.AutoresetMode,
+                 bool_keys: frozenset[str], obs_space: gym.spaces.Box):
+        if single._native_reset is None:
+            raise ValueError("backend='native': this task's reset does not translate to C; use backend='jax'")
+        self.single, self.task, self.num_envs = single, single.task, int(num_envs)
+        self.batch = NativeBatch(single._step_fn, single._native_reset, self.num_envs)
+        self.autoreset_mode, self.bool_keys = autoreset_mode, bool_keys
+        self.low = np.ascontiguousarray(obs_space.low, np.float32)
+        self.high = np.ascontiguousarray(obs_space.high, np.float32)
+        self.t: np.ndarray | None = None  # steps since reset per sub-env (set by reset)
+        self.needs = np.zeros(self.num_envs, bool)
+        self._finish = getattr(_runner(), f"sd_finish_{self.batch.packed.dtype.name}")
+
+    def set_params(self, leaves: list[Any]) -> None:
+        self.batch.set_params(leaves)
+
+    def row(self, i: int) -> Any:
+        """Sub-env ``i``'s shell state (numpy), unpacked from its row of the batch."""
+        if self.t is None:
+            raise RuntimeError("call reset() first")
+        return self.single._packer.unpack(tuple(leaf[i] for leaf in self.batch.state_rows[1:]))
+
+    def reset(self, keys: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        batch = self.batch
+        batch.reset_all(keys)
+        self.t = np.zeros(self.num_envs, np.int64)
+        self.needs[:] = False
+        obs = np.minimum(np.maximum(batch.reset_obs.astype(np.float32), self.low), self.high)
+        return obs, {"state": batch.reset_truth.astype(np.float64), "_state": np.ones(self.num_envs, dtype=bool)}
+
+    def step(self, actions: np.ndarray, limit: int | None) -> tuple[Any, ...]:
+        batch, needs, t, n = self.batch, self.needs, self.t, self.num_envs
+        if t is None:
+            raise RuntimeError("call reset() before step()")
+        batch.step(actions, needs)
+        n_obs, n_info, n_truth = self.task.obs_size, len(self.task.info_keys), batch.reset_truth.shape[1]
+        obs = np.empty((n, n_obs), np.float32)
+        reward, values, truth = np.empty(n), np.empty((n, n_info)), np.empty((n, n_truth))
+        terminated, truncated, diverged = np.empty(n, bool), np.empty(n, bool), np.empty(n, bool)
+        arrays = (batch.packed, batch.reset_obs, batch.reset_truth)
+        self._finish(n, batch.packed.shape[1], n_obs, n_info, n_truth, *[a.ctypes.data for a in arrays],
+                     needs.ctypes.data if needs.any() else None, t.ctypes.data, -1 if limit is None else int(limit),
+                     self.low.ctypes.data, self.high.ctypes.data,
+                     *[a.ctypes.data for a in (obs, reward, terminated, truncated, diverged, values, truth)])
+        mask = np.ones(n, dtype=bool)
+        info: dict[str, Any] = {}
+        done = terminated | truncated
+        if self.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP:
+            info["final_obs"], info["_final_obs"] = obs.copy(), done  # every step, as the JAX vector env
+            if done.any():
+                batch.reset_done(done)
+                obs[done] = np.minimum(np.maximum(batch.reset_obs[done], self.low), self.high)
+                t[done] = 0
+        else:
+            self.needs = done
+        for j, k in enumerate(self.task.info_keys):
+            info[k] = values[:, j] > 0.5 if k in self.bool_keys else np.ascontiguousarray(values[:, j])
+            info["_" + k] = mask
+        info.update({"state": truth, "_state": mask, "diverged": diverged, "_diverged": mask})
+        return obs, reward, terminated, truncated, info

@@ -1119,8 +1119,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
 
     def _init_native(self, randomize: Any, divergence_reward: float, noise_stream: str, num_shards: Any) -> None:
         """backend="native": a single native env's compiled step and reset run over the batch in C
-        (:class:`~sixdof.envs.native_vector.NativeBatch`); no sharding."""
-        from sixdof.envs.native_vector import NativeBatch
+        (:class:`~sixdof.envs.native_vector.NativeVectorEngine`); no sharding."""
+        from sixdof.envs.native_vector import NativeVectorEngine
 
         if num_shards not in (None, 1):
             raise ValueError(f"backend='native' does not shard (it threads over the CPU cores), got num_shards={num_shards}")
@@ -1128,66 +1128,9 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         single = SixDofEnv(self.task, params=self.params, randomize=randomize, backend="native",
                            divergence_reward=divergence_reward, noise_stream=noise_stream)
         single.reset(seed=0)  # compiles (or loads) the step and reset
-        if single._native_reset is None:
-            raise ValueError("backend='native': this task's reset does not translate to C; use backend='jax'")
-        self._native_single = single
-        self._native = NativeBatch(single._step_fn, single._native_reset, self.num_envs)
+        self._native = NativeVectorEngine(single, self.num_envs, self.autoreset_mode, self._bool_keys,
+                                          self.single_observation_space)
         self._native.set_params(jax.tree_util.tree_leaves(self.params))
-        self._native_t: np.ndarray | None = None  # steps since reset per sub-env (set by reset)
-        self._native_needs = np.zeros(self.num_envs, bool)
-
-    def _native_row(self, i: int) -> Any:
-        """Sub-env ``i``'s shell state (numpy), unpacked from its row of the native batch."""
-        if self._native_t is None:
-            raise RuntimeError("call reset() first")
-        return self._native_single._packer.unpack(tuple(leaf[i] for leaf in self._native.state_rows[1:]))
-
-    def _native_reset(self, seeds: list[int]) -> Any:
-        batch = self._native
-        batch.reset_all(np.asarray(_seed_keys(seeds)))
-        self._native_t = np.zeros(self.num_envs, np.int64)
-        self._native_needs[:] = False
-        obs = _to_obs(batch.reset_obs, self.observation_space)
-        return obs, {"state": batch.reset_truth.astype(np.float64), "_state": np.ones(self.num_envs, dtype=bool)}
-
-    def _native_step(self, a: np.ndarray) -> Any:
-        batch, needs, t = self._native, self._native_needs, self._native_t
-        if t is None:
-            raise RuntimeError("call reset() before step()")
-        batch.step(a, needs)
-        # the batch's own buffer: every column is copied out here
-        obs, reward, terminated, diverged, values, truth = split_step_output(self.task, batch.packed)
-        obs, reward, values, truth = (obs.astype(np.float32), reward.astype(np.float64), values.astype(np.float64),
-                                      truth.astype(np.float64))
-        t += 1
-        if needs.any():  # the sub-envs reset in this call (reward 0, not done), as the JAX vector env
-            obs[needs] = batch.reset_obs[needs]
-            truth[needs] = batch.reset_truth[needs]
-            reward[needs] = 0.0
-            values[needs] = 0.0
-            terminated &= ~needs
-            diverged &= ~needs
-            t[needs] = 0
-        limit = self.max_episode_steps
-        truncated = diverged | ((t >= int(limit)) if limit is not None else False)
-        mask = np.ones(self.num_envs, dtype=bool)
-        info: dict[str, Any] = {}
-        space = self.single_observation_space  # clipped in place (obs is this call's own float32 copy)
-        np.minimum(np.maximum(obs, space.low, out=obs), space.high, out=obs)
-        done = terminated | truncated
-        if self.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP:
-            info["final_obs"], info["_final_obs"] = obs.copy(), done  # every step, as the JAX vector env
-            if done.any():
-                batch.reset_done(done)
-                obs[done] = np.minimum(np.maximum(batch.reset_obs[done], space.low), space.high)
-                t[done] = 0
-        else:
-            self._native_needs = done
-        for j, k in enumerate(self.task.info_keys):
-            info[k] = values[:, j] > 0.5 if k in self._bool_keys else np.ascontiguousarray(values[:, j])
-            info["_" + k] = mask
-        info.update({"state": truth, "_state": mask, "diverged": diverged, "_diverged": mask})
-        return obs, reward, terminated, truncated, info
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
         check_reset_options(self.task, options)
@@ -1205,7 +1148,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
             if self._native is not None:
                 self._native.set_params(jax.tree_util.tree_leaves(self.params))
         if self._native is not None:
-            return self._native_reset(seeds)
+            return self._native.reset(np.asarray(_seed_keys(seeds)))
         self._set_params_dev(jax.device_put(self.params))  # one transfer, not one per step
         self._limit_dev = self._limit_operand()
         keys = _seed_keys(seeds)
@@ -1221,7 +1164,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
 
     def step(self, actions: Any):
         if self._native is not None:
-            return self._native_step(check_action(actions, self.task.action_size, self.num_envs))
+            return self._native.step(check_action(actions, self.task.action_size, self.num_envs), self.max_episode_steps)
         if self._packed_state is None:
             raise RuntimeError("call reset() before step()")
         a = check_action(actions, self.task.action_size, self.num_envs)
@@ -1264,7 +1207,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
 
         if self._renderer is None:
             self._renderer = Renderer(self.task.render_spec, human=False)
-        st = self._native_row(0) if self._native is not None else jax.tree_util.tree_map(lambda x: x[0], self.state)
+        st = self._native.row(0) if self._native is not None else jax.tree_util.tree_map(lambda x: x[0], self.state)
         data = {k: np.asarray(v) for k, v in self.task.render_data(st.task, st.params).items()}
         return self._renderer.draw(data, np.asarray(data["position"])[None])
 
@@ -1279,7 +1222,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         constants included (without randomisation the nominal ones, broadcast over the sub-envs: the carry
         itself then holds neither). backend="native": numpy arrays, unpacked row by row."""
         if self._native is not None:
-            rows = [self._native_row(i) for i in range(self.num_envs)]
+            rows = [self._native.row(i) for i in range(self.num_envs)]
             return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *rows)
         st = self._state
         if st is None or not self._shared_params:
