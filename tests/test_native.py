@@ -234,7 +234,8 @@ def test_native_env_with_randomisation_and_reset_params_follows_the_jax_env():
 
 
 def test_native_env_in_float32_follows_the_jax_env():
-    """The default precision (float32, x64 off) in a fresh process: the same agreement as in float64."""
+    """The default precision (float32, x64 off) in a fresh process: the same agreement as in float64, and the
+    native vector env's float32 rows."""
     script = (
         "import jax, numpy as np, gymnasium as gym, sixdof\n"
         "assert not jax.config.jax_enable_x64\n"
@@ -247,6 +248,24 @@ def test_native_env_in_float32_follows_the_jax_env():
         "        oj, rj, tj, trj, _ = ej.step(a); on, rn, tn, trn, _ = en.step(a)\n"
         "        assert np.allclose(on, oj, rtol=1e-4, atol=1e-4) and (tj, trj) == (tn, trn), (oj, on)\n"
         "        if tj or trj: break\n"
+        # the native vector env in float32 (its C output pass for float32 rows): sub-env i is the native
+        # single env at seed + i bit for bit, with NEXT_STEP autoreset
+        "vacts = np.random.default_rng(1).uniform(-1, 1, (120, 2, 4)).astype(np.float32)\n"
+        "ve = gym.make_vec('QuadTrack-v0', 2, backend='native')\n"
+        "assert ve.unwrapped._native.batch.packed.dtype == np.float32\n"
+        "vo, _ = ve.reset(seed=3); steps = [ve.step(a) for a in vacts]\n"
+        "assert steps[0][0].dtype == np.float32 and steps[0][1].dtype == np.float64 and steps[0][2].dtype == bool\n"
+        "ends = 0\n"
+        "for i in range(2):\n"
+        "    o, _ = en.reset(seed=3 + i); assert np.array_equal(vo[i], o); pending = False\n"
+        "    for k, a in enumerate(vacts):\n"
+        "        if pending:\n"
+        "            o, _ = en.reset(); r, te, tr, pending = 0.0, False, False, False\n"
+        "        else:\n"
+        "            o, r, te, tr, _ = en.step(a[i]); pending = te or tr; ends += pending\n"
+        "        got = steps[k]\n"
+        "        assert np.array_equal(got[0][i], o) and (got[1][i], got[2][i], got[3][i]) == (r, te, tr), (i, k)\n"
+        "assert ends >= 1, ends\n"
         "print('ok')\n")
     import os
     import subprocess
