@@ -5,8 +5,8 @@ Usage::
     python -m sixdof.baselines.train --algo ppo-jax --env QuadHover-v0 --seed 0 [--timesteps 20000000]
         [--hyperparams num_envs:1024 learning_rate:3e-4] [--max-wall-time 300]
 
-The trainer runs on the native JAX vector env (:class:`~sixdof.envs.shell.SixDofVectorEnv`, ``SAME_STEP``
-autoreset) through :func:`~sixdof.envs.shell.make_rollout`: one iteration is a ``lax.scan`` over
+The trainer runs on the native JAX vector env (:class:`~sixdof.envs.vector_shell.SixDofVectorEnv`, ``SAME_STEP``
+autoreset) through :func:`~sixdof.envs.vector_shell.make_rollout`: one iteration is a ``lax.scan`` over
 ``num_steps`` steps of ``num_envs`` envs with a Gaussian MLP policy, generalised advantage estimation
 (Schulman et al. 2016) with bootstrapping on truncation (time limit) and none on termination or
 divergence, then ``update_epochs`` x ``num_minibatches`` clipped-surrogate PPO updates (Schulman et al.
@@ -206,7 +206,7 @@ def _build(cfg: PPOJaxConfig, venv: Any, eval_venv: Any, error_key: str, n_itera
     import jax.numpy as jnp
     import optax
 
-    from sixdof.envs.shell import make_rollout
+    from sixdof.envs.vector_shell import make_rollout
 
     obs_size = int(venv.single_observation_space.shape[0])
     act_size = int(venv.single_action_space.shape[0])

@@ -9,7 +9,7 @@ Run: ``python -m sixdof.benchmarks.envs [--quick] [--ids QuadHover-v0,...] [--si
 [--compile] [--cpu-devices 2] [--integration] [--noise] [--xla-options] [--carry]``. ``--integration`` times each id with its
 default integration and with ``sixdof.envs.registration.earlier_integration(id)`` side by side; ``--noise`` with
 the default counter noise stream and with ``noise_stream="split"`` (:mod:`sixdof.envs.noise`); ``--xla-options``
-the vector step compiled with ``sixdof.envs.shell.vector_compiler_options()`` and with XLA's defaults; ``--carry`` times
+the vector step compiled with ``sixdof.envs.compile_cache.vector_compiler_options()`` and with XLA's defaults; ``--carry`` times
 the vector env's default carry against its alternatives (``benchmarks/carry.py``).
 
 ``--compare crazyflow`` instead compares QuadHover-v0 (the JAX vector env, and ``make_vec(..., backend="native")``,
@@ -113,9 +113,9 @@ def compare_noise(ids: list[str], sizes: list[int], repeats: int, min_time: floa
 
 
 def compare_xla_options(ids: list[str], sizes: list[int], repeats: int, min_time: float) -> None:
-    """Steps/s of each id's vector env with its step compiled with ``shell.vector_compiler_options()`` (the
+    """Steps/s of each id's vector env with its step compiled with ``compile_cache.vector_compiler_options()`` (the
     default) and with XLA's own defaults (the same step function re-jitted without options), interleaved."""
-    from sixdof.envs.shell import vector_compiler_options
+    from sixdof.envs.compile_cache import vector_compiler_options
 
     print(f"# vector env steps/s, step compiled with {vector_compiler_options() or 'no options'} vs XLA's defaults "
           f"(interleaved, median of {repeats} rounds); {os.cpu_count()} CPUs, jax {jax.__version__} on "

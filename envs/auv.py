@@ -72,7 +72,8 @@ from sixdof.dynamics.sensors.position import (
 from sixdof.envs.common import Samples, check_vehicle_name, wrap_angle
 from sixdof.envs.core import NoiseSizes, StepResult
 from sixdof.envs.marine_current import episode_current_reset, episode_current_step
-from sixdof.envs.shell import SixDofEnv, SixDofVectorEnv, env_initializers
+from sixdof.envs.shell import SixDofEnv, env_initializers
+from sixdof.envs.vector_shell import SixDofVectorEnv
 
 Array = Any
 

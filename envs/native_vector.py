@@ -194,7 +194,7 @@ class NativeBatch:
 
 
 class NativeVectorEngine:
-    """What a ``backend="native"`` :class:`~sixdof.envs.shell.SixDofVectorEnv` runs: reset, step (with the
+    """What a ``backend="native"`` :class:`~sixdof.envs.vector_shell.SixDofVectorEnv` runs: reset, step (with the
     autoreset), and the rows' shell state, on a :class:`NativeBatch` built from the compiled functions of
     ``single`` (a native :class:`~sixdof.envs.shell.SixDofEnv` already reset once)."""
 

@@ -42,7 +42,8 @@ from sixdof.dynamics.sensors.position import (
 )
 from sixdof.envs.common import Samples, repeat, tracking_reward
 from sixdof.envs.core import NoiseSizes, StepResult
-from sixdof.envs.shell import SixDofEnv, SixDofVectorEnv, env_initializers
+from sixdof.envs.shell import SixDofEnv, env_initializers
+from sixdof.envs.vector_shell import SixDofVectorEnv
 
 __all__ = [
     "QuadTaskParams",

@@ -14,7 +14,8 @@ import pytest
 import sixdof  # noqa: F401  (registers the ids)
 from sixdof.dynamics.params import params_dataclass
 from sixdof.envs.registration import ENV_IDS
-from sixdof.envs.shell import get_param, make_rollout, randomize_params, set_param
+from sixdof.envs.shell import get_param, randomize_params, set_param
+from sixdof.envs.vector_shell import make_rollout
 
 jax = pytest.importorskip("jax")
 jnp = jax.numpy
@@ -416,12 +417,12 @@ def test_float32_envs_run_and_agree():
 
 
 def test_vector_step_leaves_reductions_to_xla_and_keeps_the_values():
-    """On the CPU the vector step compiles without YNNPACK reduction fusions (envs.shell.vector_compiler_options),
+    """On the CPU the vector step compiles without YNNPACK reduction fusions (envs.compile_cache.vector_compiler_options),
     and it gives what the same step compiled with XLA's defaults gives."""
     import jax
     import jax.numpy as jnp
 
-    from sixdof.envs.shell import _VECTOR_CPU_OPTIONS, vector_compiler_options
+    from sixdof.envs.compile_cache import _VECTOR_CPU_OPTIONS, vector_compiler_options
 
     opts = vector_compiler_options()
     if jax.default_backend() != "cpu" or not opts:

@@ -21,7 +21,7 @@ except ImportError:  # pragma: no cover - SB3 is the [rl] extra
 
 
 class SB3VecEnvAdapter(VecEnv):  # type: ignore[misc,valid-type]
-    """SB3 ``VecEnv`` over a native :class:`~sixdof.envs.shell.SixDofVectorEnv`.
+    """SB3 ``VecEnv`` over a native :class:`~sixdof.envs.vector_shell.SixDofVectorEnv`.
 
     Example:
         >>> import gymnasium as gym, sixdof
