@@ -18,6 +18,7 @@ input leaves from ``in[i]`` and writing the flattened output leaves to ``out[j]`
 
 from __future__ import annotations
 
+import re
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -400,10 +401,17 @@ class _Translator(StructuredRules):
         return _Value(out, dt)
 
 
+_INPUT_REF = re.compile(r"\bin\d+\[")  # an output expression that reads an input element
+
+
 def translate(closed_jaxpr: Any, name: str = "sixdof_step") -> tuple[str, list[tuple[tuple[int, ...], str]],
                                                                   list[tuple[tuple[int, ...], str]]]:
     """C source of ``void name(void **in, void **out)`` computing ``closed_jaxpr``; with the (shape, dtype) of
-    each input and each output leaf, in the jaxpr's flattened order."""
+    each input and each output leaf, in the jaxpr's flattened order.
+
+    ``out[j]`` may be ``in[j]`` itself (same shape and dtype: the state updated in place, as the native vector
+    env runs it): every output is computed before the first one is written, and an element passed through
+    unchanged (``out[j][k] = in[j][k]``) is then not written at all."""
     jaxpr = closed_jaxpr.jaxpr
     tr = _Translator()
     in_specs = [(tuple(v.aval.shape), _dt(v.aval)) for v in jaxpr.invars]
@@ -415,13 +423,23 @@ def translate(closed_jaxpr: Any, name: str = "sixdof_step") -> tuple[str, list[t
         args.append(_Value(flat.reshape(shape), dt))
     outs = tr.run(jaxpr, closed_jaxpr.consts, args)
     out_specs = []
-    tail = []
+    pointers, copies, writes = [], [], []
     for j, val in enumerate(outs):
         dt = val.dtype
         out_specs.append((tuple(val.exprs.shape), dt))
-        tail.append(f"  {C_TYPES[dt]} *out{j} = ({C_TYPES[dt]} *)out[{j}];")
+        pointers.append(f"  {C_TYPES[dt]} *out{j} = ({C_TYPES[dt]} *)out[{j}];")
+        same = j < len(in_specs) and in_specs[j] == out_specs[j]
+        group = []
         for k, e in enumerate(val.exprs.reshape(-1)):
-            tail.append(f"  out{j}[{k}] = {e};")
-    body = "\n".join(header + tr.lines + tail)
+            if same and e == f"in{j}[{k}]":
+                group.append(f"    out{j}[{k}] = {e};")  # unchanged element: nothing to write in place
+            elif _INPUT_REF.search(e):
+                tr.lines.append(f"  const {C_TYPES[dt]} t{j}_{k} = {e};")  # read before any output is written
+                writes.append(f"  out{j}[{k}] = t{j}_{k};")
+            else:
+                writes.append(f"  out{j}[{k}] = {e};")
+        if group:
+            copies += [f"  if ((const void *)out{j} != (const void *)in{j}) {{"] + group + ["  }"]
+    body = "\n".join(header + tr.lines + pointers + copies + writes)
     src = f"{_PRELUDE}\nvoid {name}(void **in, void **out) {{\n{body}\n}}\n"
     return src, in_specs, out_specs

@@ -3,8 +3,9 @@
 ``gym.make_vec(id, n, backend="native")`` builds a single native env (:mod:`sixdof.envs.native`: the JAX step
 and reset traced and compiled to C) and runs its step and reset for all sub-envs in one call of a small C batch
 runner, parallel over the CPU's cores with OpenMP when the compiler has it (``$OMP_NUM_THREADS`` caps the
-threads). The state of the whole batch lives in numpy arrays, one row per sub-env, double-buffered so a step
-copies no state. One more C pass turns the step's packed rows into the vector env's outputs (the observation
+threads). The state of the whole batch lives in numpy arrays, one row per sub-env, updated in place (the
+translated functions compute every output before writing one, and skip the elements passed through unchanged,
+such as the parameters). One more C pass turns the step's packed rows into the vector env's outputs (the observation
 clipped to its space, reward, flags, info values and true state; the rows reset in this call take their reset
 observation), so a step costs two C calls and no per-column numpy work.
 
@@ -145,28 +146,23 @@ class NativeBatch:
         step_in, step_out = step_fn._in_specs, step_fn._out_specs
         reset_in, reset_out = reset_fn._in_specs, reset_fn._out_specs
         nstate = len(step_in) - 1  # key + packed state leaves; the action is last
-        self._bufs = [rows(step_in[:nstate]), rows(step_in[:nstate])]  # current / next, swapped every call
+        self._state = rows(step_in[:nstate])  # updated in place (the translated functions allow out[j] = in[j])
         self.actions = rows(step_in[nstate:])[0]
         self.packed = rows(step_out[nstate:])[0]
         self.seed_keys = rows(reset_in[:1])[0]
         self.params = [np.zeros(tuple(s), d) for s, d in reset_in[1:]]
         self.reset_obs, self.reset_truth = rows(reset_out[nstate:])
         shared = [False] + [True] * len(self.params)
-        self._calls = {}
-        for cur in (0, 1):
-            state_in, state_out = self._bufs[cur], self._bufs[1 - cur]
-            reset_outs = state_out + [self.reset_obs, self.reset_truth]
-            self._calls[("step", cur)] = _Call(step_fn, state_in + [self.actions], [False] * (nstate + 1),
-                                               state_out + [self.packed])
-            self._calls[("reset", cur)] = _Call(reset_fn, [state_in[0]] + self.params, shared, reset_outs)
-            self._calls[("seed", cur)] = _Call(reset_fn, [self.seed_keys] + self.params, shared, reset_outs)
-        self._cur = 0
+        reset_outs = self._state + [self.reset_obs, self.reset_truth]
+        self._step = _Call(step_fn, self._state + [self.actions], [False] * (nstate + 1), self._state + [self.packed])
+        self._reset = _Call(reset_fn, [self._state[0]] + self.params, shared, reset_outs)  # from the carried key
+        self._seed = _Call(reset_fn, [self.seed_keys] + self.params, shared, reset_outs)
         _runner()
 
     @property
     def state_rows(self) -> list[np.ndarray]:
-        """The current key (N, 2) and packed state leaves (N, ...)."""
-        return self._bufs[self._cur]
+        """The key (N, 2) and packed state leaves (N, ...) of every sub-env."""
+        return self._state
 
     def set_params(self, leaves: list[Any]) -> None:
         for buf, leaf in zip(self.params, leaves):
@@ -175,22 +171,17 @@ class NativeBatch:
     def reset_all(self, keys: np.ndarray) -> None:
         """Every sub-env reset from its key (N, 2): obs/truth in ``reset_obs``/``reset_truth``."""
         self.seed_keys[...] = keys
-        _run(self.num_envs, None, self._calls[("seed", self._cur)], None)
-        self._cur = 1 - self._cur
+        _run(self.num_envs, None, self._seed, None)
 
     def reset_done(self, done: np.ndarray) -> None:
         """SAME_STEP: the sub-envs ``done`` reset right after their step, from their new key (``reset_obs``)."""
-        _run(self.num_envs, np.ascontiguousarray(done, dtype=bool), None, self._calls[("reset", self._cur)])
-        for cur, nxt in zip(self._bufs[self._cur], self._bufs[1 - self._cur]):
-            cur[done] = nxt[done]  # only those rows were written: keep the others where they are
+        _run(self.num_envs, np.ascontiguousarray(done, dtype=bool), None, self._reset)
 
     def step(self, actions: np.ndarray, needs_reset: np.ndarray) -> None:
         """Sub-envs with ``needs_reset`` reset (``reset_obs``/``reset_truth``), the others step (``packed``)."""
         self.actions[...] = actions
         mask = np.ascontiguousarray(needs_reset, dtype=bool)
-        _run(self.num_envs, mask if mask.any() else None, self._calls[("step", self._cur)],
-             self._calls[("reset", self._cur)])
-        self._cur = 1 - self._cur
+        _run(self.num_envs, mask if mask.any() else None, self._step, self._reset)
 
 
 class NativeVectorEngine:

@@ -41,3 +41,21 @@ def test_rate_table_has_the_quad_ratio_column(capsys):
 
 if __name__ == "__main__":  # pragma: no cover
     pytest.main([__file__])
+
+
+def test_native_vector_split_times_the_c_calls_inside_the_step(capsys):
+    """``python -m sixdof.benchmarks.native_vector``: the C batch call and the C output pass are timed inside
+    each ``env.step`` (neither longer than the step), the autoreset ran, and the timers are taken off again."""
+    from sixdof.benchmarks import native_vector as bench
+    from sixdof.envs import native_vector
+
+    run_before = native_vector._run
+    bench.main(["--ids", "QuadHover-v0", "--sizes", "16", "--steps", "40"])
+    assert native_vector._run is run_before
+    lines = capsys.readouterr().out.splitlines()
+    assert "C output pass" in lines[1]
+    cells = [c.strip() for c in lines[3].strip("|").split("|")]
+    step, c_call, out_pass, python, resets = (float(c) for c in cells[2:7])
+    assert cells[:2] == ["QuadHover-v0", "16"]
+    assert 0 < c_call < step and 0 < out_pass < step and python > 0
+    assert resets > 0  # random actions: some sub-envs ended and were reset inside the timed steps

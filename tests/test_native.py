@@ -174,6 +174,26 @@ def test_a_primitive_without_a_rule_is_named():
         NativeFunction(loop, np.float32(1.0))
 
 
+def test_outputs_may_overwrite_their_own_inputs():
+    """out[j] = in[j] (the native vector env's in-place state): every output is computed before one is written,
+    so reversed, rolled and passed-through elements of the same buffer come out as out of place."""
+    import ctypes
+
+    def fn(x, k, y):  # a permutation of x, x passed through in part, a cross read of k into y's output
+        return jnp.concatenate([x[::-1][:2] * 2.0, x[2:]]), jnp.roll(k, 1), y + k[0].astype(jnp.float32)
+
+    x, k, y = np.arange(5, dtype=np.float32) + 1, np.array([7, 9], np.uint32), np.float32(0.5)
+    native = NativeFunction(fn, x, k, y)
+    want = [np.asarray(w) for w in jax.jit(fn)(x, k, y)]
+    bufs = [x.copy(), k.copy(), np.array(y)]
+    ptrs = (ctypes.c_void_p * 3)(*[b.ctypes.data for b in bufs])
+    native._func(ptrs, ptrs)  # the same buffers in and out
+    for got, w in zip(bufs, want):
+        np.testing.assert_array_equal(got, w)
+    np.testing.assert_array_equal(native(x, k, y)[0], want[0])  # and out of place (the single env's call)
+    assert "if ((const void *)out0 != (const void *)in0)" in native.source  # x[2:] is not rewritten in place
+
+
 def test_wrong_argument_shape_is_refused():
     fn = NativeFunction(lambda x: x * 2.0, np.zeros(3, np.float32))
     with pytest.raises(ValueError, match=r"\(4,\).*\(3,\)"):

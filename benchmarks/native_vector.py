@@ -1,0 +1,95 @@
+"""Where the time of a ``make_vec(id, N, backend="native")`` step goes: the C batch call (step and reset rows),
+the C output pass, and the Python around them.
+
+Run: ``python -m sixdof.benchmarks.native_vector [--ids QuadHover-v0,AUVDepth-v0] [--sizes 1024,4096]
+[--steps 200]``. Each env takes pre-drawn random actions in [-1, 1] (as ``benchmarks/envs.py``; the episodes that
+end are reset by the autoreset), and every ``env.step`` is timed together with the two C calls inside it
+(:mod:`sixdof.envs.native_vector`: ``_run`` and the engine's ``sd_finish`` pass, wrapped here with timers);
+the table gives the medians over the steps, in ms, and the steps/s of the whole step. The envs are timed in
+interleaved rounds of 20 steps, so a drift of the machine's speed moves all rows alike.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from typing import Any, cast
+
+import gymnasium as gym
+import numpy as np
+
+import sixdof  # noqa: F401
+from sixdof.benchmarks.common import fmt_rate, print_table
+from sixdof.envs import native_vector
+
+
+class _Timed:
+    """A callable that adds its wall time to ``self.seconds``."""
+
+    def __init__(self, fn: Any):
+        self.fn, self.seconds = fn, 0.0
+
+    def __call__(self, *args: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self.fn(*args)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+
+def split_rows(ids: list[str], sizes: list[int], steps: int) -> list[list[str]]:
+    batch_timer = _Timed(native_vector._run)
+    setattr(native_vector, "_run", batch_timer)  # NativeBatch looks _run up at call time
+    cases: list[tuple[Any, ...]] = []
+    try:
+        for env_id in ids:
+            for n in sizes:
+                venv = gym.make_vec(env_id, num_envs=n, backend="native")
+                venv.reset(seed=0)
+                engine = cast(Any, venv.unwrapped)._native
+                finish_timer = _Timed(engine._finish)
+                engine._finish = finish_timer
+                shape = cast(tuple[int, ...], venv.single_action_space.shape)
+                acts = np.random.default_rng(0).uniform(-1, 1, size=(8, n) + shape).astype(np.float32)
+                for k in range(10):  # warm-up
+                    venv.step(acts[k % 8])
+                cases.append((env_id, n, venv, engine, finish_timer, acts, {"step": [], "c": [], "out": [], "resets": []}))
+        for _ in range(max(1, steps // 20)):
+            for env_id, n, venv, engine, finish_timer, acts, rec in cases:
+                for k in range(20):
+                    batch_timer.seconds = finish_timer.seconds = 0.0
+                    rec["resets"].append(int(engine.needs.sum()))
+                    t0 = time.perf_counter()
+                    venv.step(acts[k % 8])
+                    rec["step"].append(time.perf_counter() - t0)
+                    rec["c"].append(batch_timer.seconds)
+                    rec["out"].append(finish_timer.seconds)
+    finally:
+        setattr(native_vector, "_run", batch_timer.fn)
+    rows = []
+    for env_id, n, venv, _, _, _, rec in cases:
+        med = {k: statistics.median(v) for k, v in rec.items() if k != "resets"}
+        python = statistics.median(s - c - o for s, c, o in zip(rec["step"], rec["c"], rec["out"]))
+        rows.append([env_id, str(n), f"{med['step'] * 1e3:.3f}", f"{med['c'] * 1e3:.3f}", f"{med['out'] * 1e3:.3f}",
+                     f"{python * 1e3:.3f}", f"{statistics.mean(rec['resets']):.1f}", fmt_rate(n / med["step"])])
+        venv.close()
+    return rows
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--ids", default="QuadHover-v0,AUVDepth-v0,ROVStationKeep-v0")
+    ap.add_argument("--sizes", default="1024,4096")
+    ap.add_argument("--steps", type=int, default=200, help="timed steps per env (default 200)")
+    args = ap.parse_args(argv)
+    sizes = [int(s) for s in args.sizes.split(",")]
+    rows = split_rows(args.ids.split(","), sizes, args.steps)
+    print(f"# make_vec(id, N, backend='native') step, medians over {args.steps} steps of random actions [ms]; "
+          f"C batch runner threaded: {native_vector.RUNNER_THREADED}")
+    print_table(["env id", "N", "env.step", "C step + reset rows", "C output pass", "Python", "resets per step",
+                 "steps/s"], rows)
+
+
+if __name__ == "__main__":
+    main()
