@@ -25,6 +25,7 @@ import gymnasium as gym
 import numpy as np
 
 from sixdof.envs.native import NativeBuildError, NativeFunction, _build
+from sixdof.envs.shell import step_columns
 
 __all__ = ["NativeBatch", "NativeVectorEngine"]
 
@@ -54,14 +55,15 @@ void sd_batch(int n, const uint8_t *mask, const sd_call *other, const sd_call *m
 
 static inline float sd_clip(float x, float lo, float hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
-/* The vector env's outputs from the packed step rows [obs | reward | terminated | diverged | info | truth]
-   (width w); the rows with needs[i] take their reset observation and true state, reward 0, no flags, t = 0.
-   t counts the steps since reset (in/out); truncated = diverged or t >= limit (limit < 0: none). */
+/* The vector env's outputs from the packed step rows (width w; the columns of envs.shell.step_columns: obs at 0,
+   reward, terminated, diverged, n_info info values from info_at, n_truth truth values from truth_at); the rows
+   with needs[i] take their reset observation and true state, reward 0, no flags, t = 0. t counts the steps since
+   reset (in/out); truncated = diverged or t >= limit (limit < 0: none). */
 #define SD_FINISH(NAME, T)                                                                                      \
-void NAME(int n, int w, int n_obs, int n_info, int n_truth, const T *packed, const T *reset_obs,                \
-          const T *reset_truth, const uint8_t *needs, int64_t *t, int64_t limit, const float *low,              \
-          const float *high, float *obs, double *reward, uint8_t *term, uint8_t *trunc, uint8_t *div,           \
-          double *values, double *truth) {                                                                      \
+void NAME(int n, int w, int n_obs, int reward_at, int term_at, int div_at, int info_at, int n_info,             \
+          int truth_at, int n_truth, const T *packed, const T *reset_obs, const T *reset_truth,                 \
+          const uint8_t *needs, int64_t *t, int64_t limit, const float *low, const float *high, float *obs,     \
+          double *reward, uint8_t *term, uint8_t *trunc, uint8_t *div, double *values, double *truth) {         \
   _Pragma("omp parallel for schedule(static)")                                                               \
   for (int i = 0; i < n; i++) {                                                                                 \
     float *o = obs + (int64_t)i * n_obs;                                                                        \
@@ -75,10 +77,10 @@ void NAME(int n, int w, int n_obs, int n_info, int n_truth, const T *packed, con
     } else {                                                                                                    \
       const T *row = packed + (int64_t)i * w;                                                                   \
       for (int k = 0; k < n_obs; k++) o[k] = sd_clip((float)row[k], low[k], high[k]);                           \
-      reward[i] = (double)row[n_obs]; term[i] = row[n_obs + 1] > 0.5; div[i] = row[n_obs + 2] > 0.5;            \
+      reward[i] = (double)row[reward_at]; term[i] = row[term_at] > 0.5; div[i] = row[div_at] > 0.5;             \
       t[i] += 1;                                                                                                \
-      for (int k = 0; k < n_info; k++) v[k] = (double)row[n_obs + 3 + k];                                       \
-      for (int k = 0; k < n_truth; k++) s[k] = (double)row[n_obs + 3 + n_info + k];                             \
+      for (int k = 0; k < n_info; k++) v[k] = (double)row[info_at + k];                                         \
+      for (int k = 0; k < n_truth; k++) s[k] = (double)row[truth_at + k];                                       \
     }                                                                                                           \
     trunc[i] = div[i] || (limit >= 0 && t[i] >= limit);                                                         \
   }                                                                                                             \
@@ -107,7 +109,7 @@ def _runner() -> Any:
         cdll.sd_batch.restype = None
         for name in ("sd_finish_float32", "sd_finish_float64"):
             fn = getattr(cdll, name)
-            fn.argtypes = [ctypes.c_int] * 5 + [ctypes.c_void_p] * 5 + [ctypes.c_int64] + [ctypes.c_void_p] * 9
+            fn.argtypes = [ctypes.c_int] * 10 + [ctypes.c_void_p] * 5 + [ctypes.c_int64] + [ctypes.c_void_p] * 9
             fn.restype = None
         _RUNNER_LIB = cdll
     return _RUNNER_LIB
@@ -198,12 +200,20 @@ class NativeVectorEngine:
         self.autoreset_mode, self.bool_keys = autoreset_mode, bool_keys
         self.low = np.ascontiguousarray(obs_space.low, np.float32)
         self.high = np.ascontiguousarray(obs_space.high, np.float32)
+        self.columns = step_columns(self.task)
         self.t: np.ndarray | None = None  # steps since reset per sub-env (set by reset)
         self.needs = np.zeros(self.num_envs, bool)
         self._finish = getattr(_runner(), f"sd_finish_{self.batch.packed.dtype.name}")
 
-    def set_params(self, leaves: list[Any]) -> None:
-        self.batch.set_params(leaves)
+    def set_params(self, params: Any) -> None:
+        """The parameters every sub-env runs on (a params pytree of the task)."""
+        import jax
+
+        self.batch.set_params(jax.tree_util.tree_leaves(params))
+
+    def _clip(self, obs: np.ndarray) -> np.ndarray:
+        """Reset observations as float32, clipped to the observation space (as the output pass does)."""
+        return np.minimum(np.maximum(obs.astype(np.float32), self.low), self.high)
 
     def row(self, i: int) -> Any:
         """Sub-env ``i``'s shell state (numpy), unpacked from its row of the batch."""
@@ -216,22 +226,22 @@ class NativeVectorEngine:
         batch.reset_all(keys)
         self.t = np.zeros(self.num_envs, np.int64)
         self.needs[:] = False
-        obs = np.minimum(np.maximum(batch.reset_obs.astype(np.float32), self.low), self.high)
-        return obs, {"state": batch.reset_truth.astype(np.float64), "_state": np.ones(self.num_envs, dtype=bool)}
+        info = {"state": batch.reset_truth.astype(np.float64), "_state": np.ones(self.num_envs, dtype=bool)}
+        return self._clip(batch.reset_obs), info
 
     def step(self, actions: np.ndarray, limit: int | None) -> tuple[Any, ...]:
         batch, needs, t, n = self.batch, self.needs, self.t, self.num_envs
         if t is None:
             raise RuntimeError("call reset() before step()")
         batch.step(actions, needs)
-        n_obs, n_info, n_truth = self.task.obs_size, len(self.task.info_keys), batch.reset_truth.shape[1]
-        obs = np.empty((n, n_obs), np.float32)
-        reward, values, truth = np.empty(n), np.empty((n, n_info)), np.empty((n, n_truth))
+        c, n_truth = self.columns, batch.reset_truth.shape[1]
+        obs = np.empty((n, c.n_obs), np.float32)
+        reward, values, truth = np.empty(n), np.empty((n, c.n_info)), np.empty((n, n_truth))
         terminated, truncated, diverged = np.empty(n, bool), np.empty(n, bool), np.empty(n, bool)
         arrays = (batch.packed, batch.reset_obs, batch.reset_truth)
-        self._finish(n, batch.packed.shape[1], n_obs, n_info, n_truth, *[a.ctypes.data for a in arrays],
-                     needs.ctypes.data if needs.any() else None, t.ctypes.data, -1 if limit is None else int(limit),
-                     self.low.ctypes.data, self.high.ctypes.data,
+        self._finish(n, batch.packed.shape[1], c.n_obs, c.reward, c.terminated, c.diverged, c.info, c.n_info, c.truth,
+                     n_truth, *[a.ctypes.data for a in arrays], needs.ctypes.data if needs.any() else None,
+                     t.ctypes.data, -1 if limit is None else int(limit), self.low.ctypes.data, self.high.ctypes.data,
                      *[a.ctypes.data for a in (obs, reward, terminated, truncated, diverged, values, truth)])
         mask = np.ones(n, dtype=bool)
         info: dict[str, Any] = {}
@@ -240,7 +250,7 @@ class NativeVectorEngine:
             info["final_obs"], info["_final_obs"] = obs.copy(), done  # every step, as the JAX vector env
             if done.any():
                 batch.reset_done(done)
-                obs[done] = np.minimum(np.maximum(batch.reset_obs[done], self.low), self.high)
+                obs[done] = self._clip(batch.reset_obs[done])
                 t[done] = 0
         else:
             self.needs = done

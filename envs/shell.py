@@ -353,12 +353,30 @@ def _obs_space(task: Any, batch: int | None = None) -> spaces.Box:
     return spaces.Box(low, high, dtype=np.float32)
 
 
-def split_step_output(task: Any, packed: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The columns of the single-env step's packed output (last axis; see ``SixDofEnv._make_step_fn``):
-    obs, reward, terminated (bool), diverged (bool), info values (in ``task.info_keys`` order), truth."""
+class StepColumns(NamedTuple):
+    """Where each output sits on the last axis of the single-env step's packed output (``SixDofEnv._make_step_fn``
+    writes them in this order): obs, reward, terminated, diverged, info values (``task.info_keys`` order), truth."""
+
+    n_obs: int
+    reward: int
+    terminated: int
+    diverged: int
+    info: int
+    n_info: int
+    truth: int
+
+
+def step_columns(task: Any) -> StepColumns:
     n_obs, n_info = task.obs_size, len(task.info_keys)
-    return (packed[..., :n_obs], packed[..., n_obs], packed[..., n_obs + 1] > 0.5, packed[..., n_obs + 2] > 0.5,
-            packed[..., n_obs + 3 : n_obs + 3 + n_info], packed[..., n_obs + 3 + n_info :])
+    return StepColumns(n_obs, n_obs, n_obs + 1, n_obs + 2, n_obs + 3, n_info, n_obs + 3 + n_info)
+
+
+def split_step_output(task: Any, packed: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The columns of the single-env step's packed output (last axis, :func:`step_columns`): obs, reward,
+    terminated (bool), diverged (bool), info values, truth."""
+    c = step_columns(task)
+    return (packed[..., :c.n_obs], packed[..., c.reward], packed[..., c.terminated] > 0.5, packed[..., c.diverged] > 0.5,
+            packed[..., c.info : c.info + c.n_info], packed[..., c.truth :])
 
 
 def _to_obs(obs: Any, space: spaces.Box) -> np.ndarray:

@@ -481,7 +481,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         single.reset(seed=0)  # compiles (or loads) the step and reset
         self._native = NativeVectorEngine(single, self.num_envs, self.autoreset_mode, self._bool_keys,
                                           self.single_observation_space)
-        self._native.set_params(jax.tree_util.tree_leaves(self.params))
+        self._native.set_params(self.params)
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
         check_reset_options(self.task, options)
@@ -497,7 +497,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         if options and "params" in options:
             self.params = coerce_params(self.task, options["params"])
             if self._native is not None:
-                self._native.set_params(jax.tree_util.tree_leaves(self.params))
+                self._native.set_params(self.params)
         if self._native is not None:
             return self._native.reset(np.asarray(_seed_keys(seeds)))
         self._set_params_dev(jax.device_put(self.params))  # one transfer, not one per step
@@ -583,19 +583,21 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
                                       (self._constants_dev, self._params_dev))
         return st._replace(task=st.task._replace(**full[0]), params=full[1])
 
+    def _require_jax(self) -> None:
+        if self._native is not None:
+            raise RuntimeError("carry, rollout and make_rollout are JAX-only; this vector env has backend='native'")
+
     @property
     def carry(self) -> VectorCarry:
         """The env's device state as one pytree (input of the functions from :func:`make_rollout`)."""
-        if self._native is not None:
-            raise RuntimeError("carry, rollout and make_rollout are JAX-only; this vector env has backend='native'")
+        self._require_jax()
         if self._packed_state is None:
             raise RuntimeError("call reset() before using the carry")
         return VectorCarry(self._keys, self._state, self._needs_reset, self._params_dev)
 
     @carry.setter
     def carry(self, value: VectorCarry) -> None:
-        if self._native is not None:
-            raise RuntimeError("carry, rollout and make_rollout are JAX-only; this vector env has backend='native'")
+        self._require_jax()
         keys, state, needs_reset, params = VectorCarry(*value)
         self._keys, self._state, self._needs_reset = keys, state, needs_reset
         self._set_params_dev(params)
@@ -609,8 +611,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         calls of :meth:`step` with the policy's actions; returns a :class:`Rollout` of JAX arrays (K, N, ...).
         The jitted function is cached per (policy_fn, num_steps): pass the same function object each time.
         """
-        if self._native is not None:
-            raise RuntimeError("carry, rollout and make_rollout are JAX-only; this vector env has backend='native'")
+        self._require_jax()
         if self._packed_state is None:
             raise RuntimeError("call reset() before rollout()")
         cache = self.__dict__.setdefault("_rollout_fns", {})
