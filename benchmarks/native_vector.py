@@ -2,7 +2,9 @@
 the C output pass, and the Python around them.
 
 Run: ``python -m sixdof.benchmarks.native_vector [--ids QuadHover-v0,AUVDepth-v0] [--sizes 1024,4096]
-[--steps 200]``. Each env takes pre-drawn random actions in [-1, 1] (as ``benchmarks/envs.py``; the episodes that
+[--steps 200] [--lanes vector,exact,off]``. ``--lanes`` lists the ``native_lanes`` modes to run side by side
+(default ``vector,off``: the SIMD lane step against one sub-env per call); the "lanes" column says the mode
+each env runs in (a mode that cannot be built falls back, :func:`sixdof.envs.native_vector.lane_function`). Each env takes pre-drawn random actions in [-1, 1] (as ``benchmarks/envs.py``; the episodes that
 end are reset by the autoreset), and every ``env.step`` is timed together with the two C calls inside it
 (:mod:`sixdof.envs.native_vector`: ``_run`` and the engine's ``sd_finish`` pass, wrapped here with timers);
 the table gives the medians over the steps, in ms, and the steps/s of the whole step. The envs are timed in
@@ -38,23 +40,22 @@ class _Timed:
             self.seconds += time.perf_counter() - t0
 
 
-def split_rows(ids: list[str], sizes: list[int], steps: int) -> list[list[str]]:
+def split_rows(ids: list[str], sizes: list[int], steps: int, lanes: tuple[str, ...] = ("vector", "off")) -> list[list[str]]:
     batch_timer = _Timed(native_vector._run)
     setattr(native_vector, "_run", batch_timer)  # NativeBatch looks _run up at call time
     cases: list[tuple[Any, ...]] = []
     try:
-        for env_id in ids:
-            for n in sizes:
-                venv = gym.make_vec(env_id, num_envs=n, backend="native")
-                venv.reset(seed=0)
-                engine = cast(Any, venv.unwrapped)._native
-                finish_timer = _Timed(engine._finish)
-                engine._finish = finish_timer
-                shape = cast(tuple[int, ...], venv.single_action_space.shape)
-                acts = np.random.default_rng(0).uniform(-1, 1, size=(8, n) + shape).astype(np.float32)
-                for k in range(10):  # warm-up
-                    venv.step(acts[k % 8])
-                cases.append((env_id, n, venv, engine, finish_timer, acts, {"step": [], "c": [], "out": [], "resets": []}))
+        for env_id, n, mode in ((e, n, m) for e in ids for n in sizes for m in lanes):
+            venv = gym.make_vec(env_id, num_envs=n, backend="native", native_lanes=mode)
+            venv.reset(seed=0)
+            engine = cast(Any, venv.unwrapped)._native
+            finish_timer = _Timed(engine._finish)
+            engine._finish = finish_timer
+            shape = cast(tuple[int, ...], venv.single_action_space.shape)
+            acts = np.random.default_rng(0).uniform(-1, 1, size=(8, n) + shape).astype(np.float32)
+            for k in range(10):  # warm-up
+                venv.step(acts[k % 8])
+            cases.append((env_id, n, venv, engine, finish_timer, acts, {"step": [], "c": [], "out": [], "resets": []}))
         for _ in range(max(1, steps // 20)):
             for env_id, n, venv, engine, finish_timer, acts, rec in cases:
                 for k in range(20):
@@ -71,7 +72,8 @@ def split_rows(ids: list[str], sizes: list[int], steps: int) -> list[list[str]]:
     for env_id, n, venv, _, _, _, rec in cases:
         med = {k: statistics.median(v) for k, v in rec.items() if k != "resets"}
         python = statistics.median(s - c - o for s, c, o in zip(rec["step"], rec["c"], rec["out"]))
-        rows.append([env_id, str(n), f"{med['step'] * 1e3:.3f}", f"{med['c'] * 1e3:.3f}", f"{med['out'] * 1e3:.3f}",
+        rows.append([env_id, str(n), cast(Any, venv.unwrapped).native_lanes, f"{med['step'] * 1e3:.3f}",
+                     f"{med['c'] * 1e3:.3f}", f"{med['out'] * 1e3:.3f}",
                      f"{python * 1e3:.3f}", f"{statistics.mean(rec['resets']):.1f}", fmt_rate(n / med["step"])])
         venv.close()
     return rows
@@ -82,12 +84,17 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--ids", default="QuadHover-v0,AUVDepth-v0,ROVStationKeep-v0")
     ap.add_argument("--sizes", default="1024,4096")
     ap.add_argument("--steps", type=int, default=200, help="timed steps per env (default 200)")
+    ap.add_argument("--lanes", default="vector,off", help="native_lanes modes to compare (default vector,off)")
     args = ap.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(",")]
-    rows = split_rows(args.ids.split(","), sizes, args.steps)
+    lanes = tuple(args.lanes.split(","))
+    bad = [m for m in lanes if m not in native_vector.LANE_MODES]
+    if bad:
+        ap.error(f"--lanes: unknown mode {bad[0]!r} (choose from {', '.join(native_vector.LANE_MODES)})")
+    rows = split_rows(args.ids.split(","), sizes, args.steps, lanes)
     print(f"# make_vec(id, N, backend='native') step, medians over {args.steps} steps of random actions [ms]; "
           f"C batch runner threaded: {native_vector.RUNNER_THREADED}")
-    print_table(["env id", "N", "env.step", "C step + reset rows", "C output pass", "Python", "resets per step",
+    print_table(["env id", "N", "lanes", "env.step", "C step + reset rows", "C output pass", "Python", "resets per step",
                  "steps/s"], rows)
 
 

@@ -93,13 +93,18 @@ class _Translator(StructuredRules):
         dt = _dt(avals[0])
         if _is_float(dt):
             return self.elementwise(dt, lambda a, b: f"({a} / {b})", *ins)
-        return self.elementwise(dt, lambda a, b: f"({b} != 0 ? {a} / {b} : ({C_TYPES[dt]})-1)", *ins)
+        return self.elementwise(dt, lambda a, b: f"({b} != 0 ? {a} / {self._nonzero(b, dt)} : ({C_TYPES[dt]})-1)", *ins)
+
+    def _nonzero(self, b: str, dt: str) -> str:
+        """The divisor ``b`` of an integer division; in lane mode 1 in the lanes where it is 0 (the lanes compute
+        every case before selecting, and a lane dividing by zero would trap)."""
+        return f"({b} != 0 ? {b} : {_literal(1, dt)})" if self.lanes else b
 
     def p_rem(self, ins, p, avals):
         dt = _dt(avals[0])
         if _is_float(dt):
             return self._libm2("fmod", ins, avals)
-        return self.elementwise(dt, lambda a, b: f"({b} != 0 ? {a} % {b} : {a})", *ins)
+        return self.elementwise(dt, lambda a, b: f"({b} != 0 ? {a} % {self._nonzero(b, dt)} : {a})", *ins)
 
     def p_pow(self, ins, p, avals):
         return self._libm2("pow", ins, avals)
@@ -163,6 +168,8 @@ class _Translator(StructuredRules):
         return self.elementwise(dt, lambda a: f"{fn}({a})", *ins)
 
     def p_is_finite(self, ins, p, avals):
+        if self.lanes:  # exponent bits not all ones (float32)
+            return self.elementwise("bool", lambda a: f"(((vu)sd_vf({a}) & 0x7f800000u) != 0x7f800000u)", *ins)
         return self.elementwise("bool", lambda a: f"(isfinite({a}) ? 1 : 0)", *ins)
 
     def p_integer_pow(self, ins, p, avals):
@@ -188,11 +195,11 @@ class _Translator(StructuredRules):
 
     def p_not(self, ins, p, avals):
         dt = _dt(avals[0])
-        return self.elementwise(dt, (lambda a: f"(!{a})") if dt == "bool" else (lambda a: f"(({C_TYPES[dt]})~{a})"), *ins)
+        return self.elementwise(dt, (lambda a: f"(!{a})") if dt == "bool" else (lambda a: self.cast(dt, f"~{a}")), *ins)
 
     def _bitwise(self, op: str, ins, avals):
         dt = _dt(avals[0])
-        return self.elementwise(dt, lambda a, b: f"(({C_TYPES[dt]})({a} {op} {b}))", *ins)
+        return self.elementwise(dt, lambda a, b: self.cast(dt, f"({a} {op} {b})"), *ins)
 
     def p_and(self, ins, p, avals):
         return self._bitwise("&", ins, avals)
@@ -205,20 +212,29 @@ class _Translator(StructuredRules):
 
     def p_shift_left(self, ins, p, avals):
         dt = _dt(avals[0])
-        t, bits = C_TYPES[dt], _BITS[dt]
-        u = "u" + t if not dt.startswith("u") else t
-        return self.elementwise(dt, lambda a, b: f"(({u}){b} < {bits}u ? ({t})(({u}){a} << {b}) : ({t})0)", *ins)
+        u, zero, bits = self._shift_types(dt)
+        return self.elementwise(dt, lambda a, b: f"({self.cast(u, b)} < {bits}u ? "
+                                                 f"{self.cast(dt, f'({self.cast(u, a)} << {b})')} : {zero})", *ins)
+
+    def _shift_types(self, dt: str) -> tuple[str, str, int]:
+        """(the unsigned dtype of ``dt``, a literal 0, bits) of a shift's operands."""
+        return dt if dt.startswith("u") else "u" + dt, f"({C_TYPES[dt]})0", _BITS[dt]
+
+    def cast(self, dt: str, expr: str) -> str:
+        """``expr`` as dtype ``dt``: a C cast; in lane mode ``sd_<type>()``, which also broadcasts a scalar and
+        reinterprets between the 32-bit integer lanes."""
+        return f"sd_{self.ctype(dt)}({expr})" if self.lanes else f"(({C_TYPES[dt]}){expr})"
 
     def p_shift_right_logical(self, ins, p, avals):
         dt = _dt(avals[0])
-        t, bits = C_TYPES[dt], _BITS[dt]
-        u = "u" + t if not dt.startswith("u") else t
-        return self.elementwise(dt, lambda a, b: f"(({u}){b} < {bits}u ? ({t})(({u}){a} >> {b}) : ({t})0)", *ins)
+        u, zero, bits = self._shift_types(dt)
+        return self.elementwise(dt, lambda a, b: f"({self.cast(u, b)} < {bits}u ? "
+                                                 f"{self.cast(dt, f'({self.cast(u, a)} >> {b})')} : {zero})", *ins)
 
     def p_shift_right_arithmetic(self, ins, p, avals):
         dt = _dt(avals[0])
         bits = _BITS[dt]
-        return self.elementwise(dt, lambda a, b: f"({a} >> ((uint32_t){b} < {bits}u ? {b} : {bits - 1}))", *ins)
+        return self.elementwise(dt, lambda a, b: f"({a} >> ({self.cast('uint32', b)} < {bits}u ? {b} : {bits - 1}))", *ins)
 
     def p_select_n(self, ins, p, avals):
         dt = _dt(avals[0])
@@ -247,18 +263,25 @@ class _Translator(StructuredRules):
             return _Value(ins[0].exprs, dst)
         if dst == "bool":
             return self.elementwise(dst, lambda a: f"({a} != 0)", *ins)
+        if self.lanes:  # a value conversion of vectors (a cast would reinterpret the bits)
+            sv, dv = self.ctype(src), self.ctype(dst)
+            convert = lambda a: f"__builtin_convertvector(sd_{sv}({a}), {dv})"  # noqa: E731
+        else:
+            convert = lambda a: f"(({t}){a})"  # noqa: E731
         if _is_float(src) and not _is_float(dst):
             bits = _BITS[dst]
             lo = 0 if dst.startswith("u") else -(2 ** (bits - 1))
             hi = 2 ** bits - 1 if dst.startswith("u") else 2 ** (bits - 1) - 1
-            return self.elementwise(dst, lambda a: (f"({a} != {a} ? ({t})0 : ({a} <= {float(lo)!r} ? {_literal(lo, dst)} : "
-                                                    f"({a} >= {float(hi)!r} ? {_literal(hi, dst)} : ({t}){a})))"), *ins)
-        return self.elementwise(dst, lambda a: f"(({t}){a})", *ins)
+            # lanes (float32 only): the bounds as float32; no float32 lies strictly between hi and its rounding
+            flo, fhi = (_literal(lo, src), _literal(hi, src)) if self.lanes else (repr(float(lo)), repr(float(hi)))
+            return self.elementwise(dst, lambda a: (f"({a} != {a} ? ({t})0 : ({a} <= {flo} ? {_literal(lo, dst)} : "
+                                                    f"({a} >= {fhi} ? {_literal(hi, dst)} : {convert(a)})))"), *ins)
+        return self.elementwise(dst, lambda a: convert(a) if self.lanes else f"(({t}){a})", *ins)
 
     def p_bitcast_convert_type(self, ins, p, avals):
         src, dst = ins[0].dtype, _dt(avals[0])
         fns = {("uint32", "float32"): "sd_u2f", ("float32", "uint32"): "sd_f2u", ("uint64", "float64"): "sd_u2d",
-               ("float64", "uint64"): "sd_d2u", ("uint32", "int32"): "sd_i2f32", ("int32", "uint32"): "(uint32_t)"}
+               ("float64", "uint64"): "sd_d2u", ("uint32", "int32"): "sd_i2f32", ("int32", "uint32"): "sd_i2u" if self.lanes else "(uint32_t)"}
         if (src, dst) not in fns:
             raise UnsupportedPrimitive(f"bitcast_convert_type {src} -> {dst}")
         fn = fns[(src, dst)]

@@ -9,11 +9,14 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-__all__ = ["C_TYPES", "UnsupportedPrimitive", "Emitter"]
+__all__ = ["C_TYPES", "LANE_TYPES", "UnsupportedPrimitive", "Emitter"]
 
 C_TYPES = {"float32": "float", "float64": "double", "int32": "int32_t", "uint32": "uint32_t", "int64": "int64_t",
            "uint64": "uint64_t", "int8": "int8_t", "uint8": "uint8_t", "int16": "int16_t", "uint16": "uint16_t",
            "bool": "uint8_t"}
+#: lane mode (:mod:`sixdof.envs.jaxpr_c_lanes`): each value is a GCC vector of one element per sub-env; bool is a
+#: 32-bit 0/1 lane so that it selects between 32-bit values. Only 32-bit dtypes have lanes.
+LANE_TYPES = {"float32": "vf", "uint32": "vu", "int32": "vi", "bool": "vb"}
 _BITS = {"int32": 32, "uint32": 32, "int64": 64, "uint64": 64, "int8": 8, "uint8": 8, "int16": 16, "uint16": 16}
 _LIBM = {"sqrt": "sqrt", "exp": "exp", "log": "log", "sin": "sin", "cos": "cos", "tan": "tan", "asin": "asin",
          "acos": "acos", "atan": "atan", "sinh": "sinh", "cosh": "cosh", "tanh": "tanh", "expm1": "expm1",
@@ -152,18 +155,29 @@ class _Uint32Aval:
 class Emitter:
     """Emits C statements for scalar expressions; the translator and its rule groups derive from it."""
 
-    def __init__(self) -> None:
+    def __init__(self, lanes: int = 0) -> None:
+        self.lanes = int(lanes)  # 0: scalar C; W: C++ on W-lane vectors (LANE_TYPES)
         self.lines: list[str] = []
         self.count = 0
         self._eqn: Any = None  # the equation being translated (rules that need its input avals)
 
     # -- emission ------------------------------------------------------------------------------------------
+    def ctype(self, dt: str) -> str:
+        """The C type of a value of dtype ``dt`` (a lane vector type in lane mode; literals keep C_TYPES)."""
+        if not self.lanes:
+            return C_TYPES[dt]
+        if dt not in LANE_TYPES:
+            raise UnsupportedPrimitive(f"lane code has no {dt} values (only {', '.join(LANE_TYPES)})")
+        return LANE_TYPES[dt]
+
     def scalar(self, dt: str, expr: str) -> str:
         if _is_name_or_literal(expr):
             return expr
         name = f"v{self.count}"
         self.count += 1
-        self.lines.append(f"  const {C_TYPES[dt]} {name} = {expr};")
+        t = self.ctype(dt)
+        # lane mode: sd_<type>() passes a vector through and broadcasts a scalar (a literal-only expression)
+        self.lines.append(f"  const {t} {name} = {f'sd_{t}({expr})' if self.lanes else expr};")
         return name
 
     def elementwise(self, dt: str, fn: Callable[..., str], *operands: _Value) -> _Value:
@@ -178,7 +192,7 @@ class Emitter:
         """Evaluate ``jaxpr`` on C values (the translator implements it)."""
         raise NotImplementedError
 
-_NAME = re.compile(r"^[a-z]+\d+(\[\d+\])?$")
+_NAME = re.compile(r"^[a-z]+\d+(_\d+)?(\[\d+\])?$")
 
 
 def _is_name_or_literal(expr: str) -> bool:

@@ -28,7 +28,8 @@ class StructuredRules(Emitter):
         for idx in np.ndindex(arrays[0].shape):
             name = f"t{self.count}"
             self.count += 1
-            self.lines.append(f"  uint32_t {name}[2]; sd_threefry2x32({', '.join(a[idx] for a in arrays)}, {name});")
+            args = [a[idx] if not self.lanes else f"sd_vu({a[idx]})" for a in arrays]
+            self.lines.append(f"  {self.ctype('uint32')} {name}[2]; sd_threefry2x32({', '.join(args)}, {name});")
             out1[idx], out2[idx] = f"{name}[0]", f"{name}[1]"
         return [_Value(out1, "uint32"), _Value(out2, "uint32")]
 

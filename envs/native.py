@@ -39,10 +39,35 @@ class NativeBuildError(RuntimeError):
 
 def c_compiler() -> str | None:
     """The C compiler ``backend="native"`` uses: ``$CC``, else ``cc`` or ``gcc`` on PATH (None: none found)."""
-    cc = os.environ.get("CC")
-    if cc:
-        return shutil.which(cc) or (cc if os.path.exists(cc) else None)
-    return shutil.which("cc") or shutil.which("gcc")
+    return _find_compiler("CC", ("cc", "gcc"))
+
+
+def cxx_compiler() -> str | None:
+    """The C++ compiler of the native vector env's lane code: ``$CXX``, else ``c++`` or ``g++`` (None: none)."""
+    return _find_compiler("CXX", ("c++", "g++"))
+
+
+def _find_compiler(variable: str, names: tuple[str, ...]) -> str | None:
+    chosen = os.environ.get(variable)
+    if chosen:
+        return shutil.which(chosen) or (chosen if os.path.exists(chosen) else None)
+    for name in names:
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+def _cpu_signature() -> str:
+    """The CPU's model and feature flags (Linux ``/proc/cpuinfo``), for libraries built with -march=native."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            lines = [ln for ln in f if ln.startswith(("model name", "flags"))][:2]
+        return "".join(lines)
+    except OSError:
+        import platform
+
+        return platform.machine() + platform.processor()
 
 
 def _cache_dir() -> str:
@@ -61,14 +86,19 @@ def _cache_dir() -> str:
     raise NativeBuildError(f"backend='native': no writable directory for the compiled step (tried {fallback})")
 
 
-def _build(source: str, extra_flags: tuple[str, ...] = ()) -> str:
-    """The cached shared library of ``source`` compiled with :data:`CFLAGS` + ``extra_flags`` (its path)."""
-    flags = CFLAGS + tuple(extra_flags)
-    cc = c_compiler()
+def _build(source: str, extra_flags: tuple[str, ...] = (), cxx: bool = False, libs: tuple[str, ...] = ()) -> str:
+    """The cached shared library of ``source`` compiled with :data:`CFLAGS` + ``extra_flags`` (its path); C++
+    (``-x c++``, :func:`cxx_compiler`) with ``cxx``; ``libs`` are linked after the source (``-lm`` always)."""
+    flags = CFLAGS + tuple(extra_flags) + (("-x", "c++", "-std=gnu++17") if cxx else ())
+    cc = cxx_compiler() if cxx else c_compiler()
     if cc is None:
         raise NativeBuildError("backend='native' needs a C compiler: none of $CC, cc, gcc found on PATH "
-                               "(install gcc, set $CC, or use backend='jax')")
-    digest = hashlib.sha256((source + "\0" + " ".join(flags) + "\0" + os.path.basename(cc)).encode()).hexdigest()[:24]
+                               "(install gcc, set $CC, or use backend='jax')" if not cxx else
+                               "no C++ compiler for lane code: none of $CXX, c++, g++ found on PATH")
+    key = source + "\0" + " ".join(flags + libs) + "\0" + os.path.basename(cc)
+    if "-march=native" in flags:
+        key += "\0" + _cpu_signature()
+    digest = hashlib.sha256(key.encode()).hexdigest()[:24]
     directory = _cache_dir()
     lib = os.path.join(directory, f"step_{digest}.so")
     if os.path.exists(lib):
@@ -78,7 +108,7 @@ def _build(source: str, extra_flags: tuple[str, ...] = ()) -> str:
         f.write(source)
     tmp_lib = c_path[:-2] + ".so"
     try:
-        proc = subprocess.run([cc, *flags, "-o", tmp_lib, c_path, "-lm"], capture_output=True, text=True)
+        proc = subprocess.run([cc, *flags, "-o", tmp_lib, c_path, *libs, "-lm"], capture_output=True, text=True)
         if proc.returncode != 0:
             raise NativeBuildError(f"{cc} failed on the translated step ({c_path}):\n{proc.stderr[-2000:]}")
         os.replace(tmp_lib, lib)  # atomic: concurrent builders of the same step agree
@@ -100,7 +130,7 @@ class NativeFunction:
     def __init__(self, fn: Any, *example_args: Any):
         import jax
 
-        closed = jax.make_jaxpr(fn)(*example_args)
+        closed = self._closed = jax.make_jaxpr(fn)(*example_args)
         self._out_tree = jax.tree_util.tree_structure(jax.eval_shape(fn, *example_args))
         source, in_specs, out_specs = translate(closed)
         self.source = source

@@ -53,6 +53,25 @@ void sd_batch(int n, const uint8_t *mask, const sd_call *other, const sd_call *m
   }
 }
 
+/* the lane step over blocks of w rows (envs.jaxpr_c_lanes: fn(nvalid, skip, in, in_stride, out, out_stride));
+   the rows with mask[i] are skipped by it and run `masked` instead (null: nothing) */
+typedef void (*sd_lane_fn)(int, const uint8_t *, void *const *, const int64_t *, void *const *, const int64_t *);
+void sd_batch_lanes(int n, int w, const uint8_t *mask, const sd_call *lanes, const sd_call *masked) {
+  int nb = (n + w - 1) / w;
+  #pragma omp parallel for schedule(static)
+  for (int b = 0; b < nb; b++) {
+    int64_t i0 = (int64_t)b * w;
+    int nv = n - i0 < w ? (int)(n - i0) : w;
+    void *pi[lanes->nin > 0 ? lanes->nin : 1], *po[lanes->nout > 0 ? lanes->nout : 1];
+    for (int k = 0; k < lanes->nin; k++) pi[k] = (char *)lanes->in[k] + i0 * lanes->in_stride[k];
+    for (int k = 0; k < lanes->nout; k++) po[k] = (char *)lanes->out[k] + i0 * lanes->out_stride[k];
+    ((sd_lane_fn)(void *)lanes->fn)(nv, mask ? mask + i0 : 0, pi, lanes->in_stride, po, lanes->out_stride);
+    if (mask && masked)
+      for (int l = 0; l < nv; l++)
+        if (mask[i0 + l]) sd_run(masked, i0 + l);
+  }
+}
+
 static inline float sd_clip(float x, float lo, float hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
 /* The vector env's outputs from the packed step rows (width w; the columns of envs.shell.step_columns: obs at 0,
@@ -107,6 +126,8 @@ def _runner() -> Any:
         cdll = ctypes.CDLL(lib)
         cdll.sd_batch.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
         cdll.sd_batch.restype = None
+        cdll.sd_batch_lanes.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        cdll.sd_batch_lanes.restype = None
         for name in ("sd_finish_float32", "sd_finish_float64"):
             fn = getattr(cdll, name)
             fn.argtypes = [ctypes.c_int] * 10 + [ctypes.c_void_p] * 5 + [ctypes.c_int64] + [ctypes.c_void_p] * 9
@@ -116,23 +137,67 @@ def _runner() -> Any:
 
 
 class _Call:
-    """One prepared row function: compiled function, argument arrays (rows per sub-env, or shared) and strides."""
+    """One prepared row function: compiled function (a :class:`NativeFunction` or a lane function's address),
+    argument arrays (rows per sub-env, or shared) and strides."""
 
-    def __init__(self, fn: NativeFunction, ins: list[np.ndarray], shared: list[bool], outs: list[np.ndarray]):
+    def __init__(self, fn: NativeFunction | int, ins: list[np.ndarray], shared: list[bool], outs: list[np.ndarray]):
         self.ins, self.outs = ins, outs  # kept alive: the C struct holds their addresses
         self._in = (ctypes.c_void_p * len(ins))(*[a.ctypes.data for a in ins])
         self._out = (ctypes.c_void_p * len(outs))(*[a.ctypes.data for a in outs])
         self._in_stride = np.array([0 if sh else a.strides[0] for a, sh in zip(ins, shared)], np.int64)
         self._out_stride = np.array([a.strides[0] for a in outs], np.int64)
-        self.struct = _CCall(fn.address, len(ins), ctypes.addressof(self._in), self._in_stride.ctypes.data,
+        address = fn if isinstance(fn, int) else fn.address
+        self.struct = _CCall(address, len(ins), ctypes.addressof(self._in), self._in_stride.ctypes.data,
                              len(outs), ctypes.addressof(self._out), self._out_stride.ctypes.data)
 
 
-def _run(n: int, mask: np.ndarray | None, other: _Call | None, masked: _Call | None) -> None:
-    """Every row runs ``masked`` where ``mask`` (a contiguous bool array; None: nowhere), else ``other``."""
-    _runner().sd_batch(n, None if mask is None else mask.ctypes.data,
-                       None if other is None else ctypes.addressof(other.struct),
-                       None if masked is None else ctypes.addressof(masked.struct))
+LANE_WIDTH = 8  # sub-envs per lane call (256-bit float32 vectors)
+LANE_MODES = ("vector", "exact", "off")
+_LANE_FLAGS = ("-march=native",)  # -O1 (CFLAGS): -O2 ran 1.04x faster and built 7x slower (AUV: 27 s)
+_LANE_LIBS: dict[tuple[int, str], Any] = {}  # (id of the step's jaxpr, mode) -> loaded lane function
+
+
+def lane_function(step_fn: NativeFunction, mode: str, warn: bool = False) -> tuple[int, str]:
+    """The address of ``step_fn`` as lane code (:mod:`sixdof.envs.jaxpr_c_lanes`) and the mode it was built in.
+
+    ``mode`` "vector": SIMD over :data:`LANE_WIDTH` sub-envs with glibc's vector math (libmvec, AVX2), each
+    sub-env equal to the scalar step to float rounding; "exact": SIMD with the C library's scalar functions lane
+    by lane, bit-equal to the scalar step; where one cannot be built (no C++ compiler, no AVX2 or libmvec, a
+    dtype without lanes such as float64) the next is tried (``warn``: with a warning naming why); "off" (or
+    nothing builds): address 0, the scalar step.
+    """
+    if mode not in LANE_MODES:
+        raise ValueError(f"native_lanes must be one of {', '.join(map(repr, LANE_MODES))}, got {mode!r}")
+    from sixdof.envs.jaxpr_c_lanes import UnsupportedPrimitive, translate_lanes
+
+    for tried in LANE_MODES[LANE_MODES.index(mode):-1]:
+        key = (id(step_fn._closed), tried)
+        if key not in _LANE_LIBS:
+            vector = tried == "vector"
+            try:
+                source = translate_lanes(step_fn._closed, LANE_WIDTH, vector_libm=vector)
+                lib = _build(source, _LANE_FLAGS, cxx=True, libs=("-lmvec",) if vector else ())
+                _LANE_LIBS[key] = (step_fn._closed, ctypes.CDLL(lib).sixdof_lanes, "")  # jaxpr kept: its id stays
+            except (NativeBuildError, UnsupportedPrimitive, OSError) as e:
+                _LANE_LIBS[key] = (step_fn._closed, None, str(e).splitlines()[0])
+        _, func, why = _LANE_LIBS[key]
+        if func is not None:
+            return int(ctypes.cast(func, ctypes.c_void_p).value or 0), tried
+        if warn and tried == mode:
+            gym.logger.warn(f"sixdof: native_lanes={tried!r} is unavailable here ({why}); falling back")
+    return 0, "off"
+
+
+def _run(n: int, mask: np.ndarray | None, other: _Call | None, masked: _Call | None, lane_width: int = 0) -> None:
+    """Every row runs ``masked`` where ``mask`` (a contiguous bool array; None: nowhere), else ``other``; with
+    ``lane_width``, ``other`` is a lane function run on blocks of that many rows."""
+    where = None if mask is None else mask.ctypes.data
+    rest = None if masked is None else ctypes.addressof(masked.struct)
+    if lane_width:
+        assert other is not None
+        _runner().sd_batch_lanes(n, lane_width, where, ctypes.addressof(other.struct), rest)
+    else:
+        _runner().sd_batch(n, where, None if other is None else ctypes.addressof(other.struct), rest)
 
 
 class NativeBatch:
@@ -142,7 +207,8 @@ class NativeBatch:
     are the single native env's compiled functions; ``params`` their shared parameter leaves.
     """
 
-    def __init__(self, step_fn: NativeFunction, reset_fn: NativeFunction, num_envs: int):
+    def __init__(self, step_fn: NativeFunction, reset_fn: NativeFunction, num_envs: int, lanes: str = "off",
+                 warn: bool = False):
         n = self.num_envs = int(num_envs)
         rows = lambda specs: [np.zeros((n,) + tuple(s), d) for s, d in specs]  # noqa: E731
         step_in, step_out = step_fn._in_specs, step_fn._out_specs
@@ -159,6 +225,8 @@ class NativeBatch:
         self._step = _Call(step_fn, self._state + [self.actions], [False] * (nstate + 1), self._state + [self.packed])
         self._reset = _Call(reset_fn, [self._state[0]] + self.params, shared, reset_outs)  # from the carried key
         self._seed = _Call(reset_fn, [self.seed_keys] + self.params, shared, reset_outs)
+        address, self.lanes = lane_function(step_fn, lanes, warn)
+        self._lane_step = None if not address else _Call(address, self._step.ins, [False] * (nstate + 1), self._step.outs)
         _runner()
 
     @property
@@ -183,7 +251,9 @@ class NativeBatch:
         """Sub-envs with ``needs_reset`` reset (``reset_obs``/``reset_truth``), the others step (``packed``)."""
         self.actions[...] = actions
         mask = np.ascontiguousarray(needs_reset, dtype=bool)
-        _run(self.num_envs, mask if mask.any() else None, self._step, self._reset)
+        lanes = self._lane_step is not None
+        _run(self.num_envs, mask if mask.any() else None, self._lane_step if lanes else self._step, self._reset,
+             LANE_WIDTH if lanes else 0)
 
 
 class NativeVectorEngine:
@@ -192,11 +262,13 @@ class NativeVectorEngine:
     ``single`` (a native :class:`~sixdof.envs.shell.SixDofEnv` already reset once)."""
 
     def __init__(self, single: Any, num_envs: int, autoreset_mode: gym.vector.AutoresetMode,
-                 bool_keys: frozenset[str], obs_space: gym.spaces.Box):
+                 bool_keys: frozenset[str], obs_space: gym.spaces.Box, lanes: str | None = None):
         if single._native_reset is None:
             raise ValueError("backend='native': this task's reset does not translate to C; use backend='jax'")
         self.single, self.task, self.num_envs = single, single.task, int(num_envs)
-        self.batch = NativeBatch(single._step_fn, single._native_reset, self.num_envs)
+        # lanes None: "vector", falling back quietly (float64 has no lanes); a mode asked for warns when it cannot
+        self.batch = NativeBatch(single._step_fn, single._native_reset, self.num_envs, lanes or "vector",
+                                 warn=lanes is not None)
         self.autoreset_mode, self.bool_keys = autoreset_mode, bool_keys
         self.low = np.ascontiguousarray(obs_space.low, np.float32)
         self.high = np.ascontiguousarray(obs_space.high, np.float32)

@@ -400,13 +400,13 @@ def env_initializers(build_task: Callable[..., Any]) -> tuple[Callable[..., None
 
     def vinit(self, num_envs=1, params=None, randomize=None, max_episode_steps=None, autoreset_mode=None,
               render_mode=None, divergence_reward=-10.0, backend="jax", num_shards=None, noise_stream="counter",
-              **kwargs):
+              native_lanes=None, **kwargs):
         from sixdof.envs.vector_shell import SixDofVectorEnv
 
         SixDofVectorEnv.__init__(self, build_task(**kwargs), num_envs, params=params, randomize=randomize,
                                  max_episode_steps=max_episode_steps, autoreset_mode=autoreset_mode,
                                  render_mode=render_mode, divergence_reward=divergence_reward, backend=backend,
-                                 num_shards=num_shards, noise_stream=noise_stream)
+                                 num_shards=num_shards, noise_stream=noise_stream, native_lanes=native_lanes)
 
     return init, vinit
 

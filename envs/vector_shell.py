@@ -172,6 +172,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         backend: str = "jax",
         num_shards: int | None = None,
         noise_stream: str = "counter",
+        native_lanes: str | None = None,
     ):
         if not HAS_JAX:
             raise ImportError("native vector envs need JAX: pip install 'sixdof[jax]'")
@@ -180,6 +181,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
                              "gymnasium.make_vec(..., vectorization_mode='sync') for numpy")
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if native_lanes is not None and backend != "native":
+            raise ValueError(f"native_lanes={native_lanes!r} applies to backend='native' only (got backend={backend!r})")
         enable_compile_cache()
         mode = gym.vector.AutoresetMode(autoreset_mode or gym.vector.AutoresetMode.NEXT_STEP)
         if mode == gym.vector.AutoresetMode.DISABLED:
@@ -203,7 +206,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         self._native: Any = None
         self._renderer: Any = None
         if backend == "native":
-            self._init_native(randomize, divergence_reward, noise_stream, num_shards)
+            self._init_native(randomize, divergence_reward, noise_stream, num_shards, native_lanes)
             return
         self._keys: Any = None
         self._packed_state: Any = None  # the batched ShellState packed per dtype (see envs/packing.py)
@@ -468,10 +471,15 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         packed = jnp.concatenate([jnp.asarray(cols[name], dtype) for name, _ in self._packed_layout()], axis=1)
         return keys_out, st_out, next_needs, packed
 
-    def _init_native(self, randomize: Any, divergence_reward: float, noise_stream: str, num_shards: Any) -> None:
+    def _init_native(self, randomize: Any, divergence_reward: float, noise_stream: str, num_shards: Any,
+                     lanes: str | None) -> None:
         """backend="native": a single native env's compiled step and reset run over the batch in C
-        (:class:`~sixdof.envs.native_vector.NativeVectorEngine`); no sharding."""
-        from sixdof.envs.native_vector import NativeVectorEngine
+        (:class:`~sixdof.envs.native_vector.NativeVectorEngine`), the step as SIMD lane code unless ``lanes`` is
+        "off" (None: "vector" where it builds; ``native_lanes`` attribute: the mode it runs in); no sharding."""
+        from sixdof.envs.native_vector import LANE_MODES, NativeVectorEngine
+
+        if lanes is not None and lanes not in LANE_MODES:
+            raise ValueError(f"native_lanes must be one of {', '.join(map(repr, LANE_MODES))}, got {lanes!r}")
 
         if num_shards not in (None, 1):
             raise ValueError(f"backend='native' does not shard (it threads over the CPU cores), got num_shards={num_shards}")
@@ -480,7 +488,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
                            divergence_reward=divergence_reward, noise_stream=noise_stream)
         single.reset(seed=0)  # compiles (or loads) the step and reset
         self._native = NativeVectorEngine(single, self.num_envs, self.autoreset_mode, self._bool_keys,
-                                          self.single_observation_space)
+                                          self.single_observation_space, lanes)
+        self.native_lanes = self._native.batch.lanes
         self._native.set_params(self.params)
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):

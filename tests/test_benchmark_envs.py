@@ -50,12 +50,17 @@ def test_native_vector_split_times_the_c_calls_inside_the_step(capsys):
     from sixdof.envs import native_vector
 
     run_before = native_vector._run
-    bench.main(["--ids", "QuadHover-v0", "--sizes", "16", "--steps", "40"])
+    bench.main(["--ids", "QuadHover-v0", "--sizes", "16", "--steps", "40", "--lanes", "off,vector"])
     assert native_vector._run is run_before
     lines = capsys.readouterr().out.splitlines()
-    assert "C output pass" in lines[1]
-    cells = [c.strip() for c in lines[3].strip("|").split("|")]
-    step, c_call, out_pass, python, resets = (float(c) for c in cells[2:7])
-    assert cells[:2] == ["QuadHover-v0", "16"]
-    assert 0 < c_call < step and 0 < out_pass < step and python > 0
-    assert resets > 0  # random actions: some sub-envs ended and were reset inside the timed steps
+    assert "C output pass" in lines[1] and "lanes" in lines[1]
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in lines[3:5]]
+    assert [r[:2] for r in rows] == [["QuadHover-v0", "16"]] * 2
+    assert rows[0][2] == "off" and rows[1][2] in native_vector.LANE_MODES  # float64 here: "vector" falls back
+    for cells in rows:
+        step, c_call, out_pass, python, resets = (float(c) for c in cells[3:8])
+        assert 0 < c_call < step and 0 < out_pass < step and python > 0
+        assert resets > 0  # random actions: some sub-envs ended and were reset inside the timed steps
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["--lanes", "fast"])
+    assert exc.value.code == 2 and "unknown mode 'fast'" in capsys.readouterr().err

@@ -268,11 +268,12 @@ def test_native_env_in_float32_follows_the_jax_env():
         "        oj, rj, tj, trj, _ = ej.step(a); on, rn, tn, trn, _ = en.step(a)\n"
         "        assert np.allclose(on, oj, rtol=1e-4, atol=1e-4) and (tj, trj) == (tn, trn), (oj, on)\n"
         "        if tj or trj: break\n"
-        # the native vector env in float32 (its C output pass for float32 rows): sub-env i is the native
-        # single env at seed + i bit for bit, with NEXT_STEP autoreset
+        # the native vector env in float32 (its C output pass for float32 rows) with the exact lane step (SIMD,
+        # the C library lane by lane): sub-env i is the native single env at seed + i bit for bit, with
+        # NEXT_STEP autoreset
         "vacts = np.random.default_rng(1).uniform(-1, 1, (120, 2, 4)).astype(np.float32)\n"
-        "ve = gym.make_vec('QuadTrack-v0', 2, backend='native')\n"
-        "assert ve.unwrapped._native.batch.packed.dtype == np.float32\n"
+        "ve = gym.make_vec('QuadTrack-v0', 2, backend='native', native_lanes='exact')\n"
+        "assert ve.unwrapped.native_lanes in ('exact', 'off') and ve.unwrapped._native.batch.packed.dtype == np.float32\n"
         "vo, _ = ve.reset(seed=3); steps = [ve.step(a) for a in vacts]\n"
         "assert steps[0][0].dtype == np.float32 and steps[0][1].dtype == np.float64 and steps[0][2].dtype == bool\n"
         "ends = 0\n"
@@ -286,6 +287,18 @@ def test_native_env_in_float32_follows_the_jax_env():
         "        got = steps[k]\n"
         "        assert np.array_equal(got[0][i], o) and (got[1][i], got[2][i], got[3][i]) == (r, te, tr), (i, k)\n"
         "assert ends >= 1, ends\n"
+        # the default lane step (glibc's vector math where there are AVX2 and a C++ compiler): the same steps to
+        # float rounding until the first episode end
+        "import shutil\n"
+        "vv = gym.make_vec('QuadTrack-v0', 2, backend='native')\n"
+        "lanes_here = 'avx2' in open('/proc/cpuinfo').read() and shutil.which('c++') is not None\n"
+        "assert vv.unwrapped.native_lanes == 'vector' or not lanes_here, vv.unwrapped.native_lanes\n"
+        "wo, _ = vv.reset(seed=3); assert np.allclose(wo, vo, rtol=1e-5, atol=1e-5)\n"
+        "for k, a in enumerate(vacts):\n"
+        "    got, ref = vv.step(a), steps[k]\n"
+        "    if (ref[2] | ref[3]).any(): break\n"
+        "    assert np.allclose(got[0], ref[0], rtol=1e-4, atol=1e-4) and np.array_equal(got[2], ref[2]), k\n"
+        "assert k >= 10, k\n"
         "print('ok')\n")
     import os
     import subprocess
