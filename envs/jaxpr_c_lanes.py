@@ -40,8 +40,39 @@ _MVEC_ONE = ("acosf", "acoshf", "asinf", "asinhf", "atanf", "atanhf", "cbrtf", "
              "expf", "expm1f", "log1pf", "logf", "sinf", "sinhf", "tanf", "tanhf")
 _MVEC_TWO = ("atan2f", "powf")
 #: 8 lanes: the correctly rounded functions as AVX instructions where the target has AVX, else lane by lane
+#: 8 lanes: 8 consecutive 4-byte elements of 8 rows moved as one 8 x 8 transpose (AVX shuffles; plain loops
+#: without AVX) instead of one gather or 8 scalar stores per element
+_GROUPS = """#if defined(__AVX__)
+static inline void sd_tr8(__m256 *r) {
+  __m256 t[8], s[8];
+  for (int k = 0; k < 8; k += 2) { t[k] = _mm256_unpacklo_ps(r[k], r[k + 1]); t[k + 1] = _mm256_unpackhi_ps(r[k], r[k + 1]); }
+  for (int k = 0; k < 8; k += 4) {
+    s[k] = _mm256_shuffle_ps(t[k], t[k + 2], 0x44); s[k + 1] = _mm256_shuffle_ps(t[k], t[k + 2], 0xEE);
+    s[k + 2] = _mm256_shuffle_ps(t[k + 1], t[k + 3], 0x44); s[k + 3] = _mm256_shuffle_ps(t[k + 1], t[k + 3], 0xEE);
+  }
+  for (int k = 0; k < 4; k++) { r[k] = _mm256_permute2f128_ps(s[k], s[k + 4], 0x20); r[k + 4] = _mm256_permute2f128_ps(s[k], s[k + 4], 0x31); }
+}
+static inline void sd_load8(const char *const *p, int64_t off, vf *out) {
+  __m256 r[8];
+  for (int l = 0; l < 8; l++) r[l] = _mm256_loadu_ps((const float *)(p[l] + off));
+  sd_tr8(r);
+  for (int k = 0; k < 8; k++) out[k] = (vf)r[k];
+}
+static inline void sd_store8(char *const *p, int64_t off, const vf *in) {
+  __m256 r[8];
+  for (int k = 0; k < 8; k++) r[k] = (__m256)in[k];
+  sd_tr8(r);
+  for (int l = 0; l < 8; l++) _mm256_storeu_ps((float *)(p[l] + off), r[l]);
+}
+#else
+static inline void sd_load8(const char *const *p, int64_t off, vf *out) {
+  for (int k = 0; k < 8; k++) for (int l = 0; l < 8; l++) { float v; memcpy(&v, p[l] + off + 4 * k, 4); out[k][l] = v; }
+}
+static inline void sd_store8(char *const *p, int64_t off, const vf *in) {
+  for (int k = 0; k < 8; k++) for (int l = 0; l < 8; l++) { float v = in[k][l]; memcpy(p[l] + off + 4 * k, &v, 4); }
+}
+#endif"""
 _EXACT_AVX = """#if defined(__AVX__)
-#include <immintrin.h>
 static inline vf sqrtf(vf x) { return (vf)_mm256_sqrt_ps((__m256)x); }
 static inline vf floorf(vf x) { return (vf)_mm256_round_ps((__m256)x, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC); }
 static inline vf ceilf(vf x) { return (vf)_mm256_round_ps((__m256)x, _MM_FROUND_TO_POS_INF | _MM_FROUND_NO_EXC); }
@@ -64,6 +95,9 @@ def lane_prelude(width: int, vector_libm: bool = False) -> str:
     one = "\n".join(f"SD_MVEC1({f})" if f in mvec1 else f"SD_LANE1({f})" for f in _ONE_ARG if f not in exact)
     two = "\n".join(f"SD_MVEC2({f})" if f in mvec2 else f"SD_LANE2({f})" for f in _TWO_ARG)
     return f"""{_PRELUDE}
+#if defined(__AVX__)
+#include <immintrin.h>
+#endif
 #define SD_W {int(width)}
 typedef float vf __attribute__((vector_size(4 * SD_W)));
 typedef uint32_t vu __attribute__((vector_size(4 * SD_W)));
@@ -109,6 +143,7 @@ static inline void sd_threefry2x32(vu k1, vu k2, vu x1, vu x2, vu *out) {{
   }}
   out[0] = a; out[1] = b;
 }}
+{_GROUPS if width == 8 else ""}
 #define SD_LOAD(VT, T, NAME, P, K) VT NAME; for (int l = 0; l < SD_W; l++) NAME[l] = ((const T *)P[l])[K];
 #define SD_STORE(VT, T, P, K, E) {{ const VT s_ = sd_##VT(E); for (int l = 0; l < SD_W; l++) ((T *)P[l])[K] = (T)s_[l]; }}
 """
@@ -139,9 +174,18 @@ def translate_lanes(closed_jaxpr: Any, width: int, name: str = "sixdof_lanes", v
         same = j < len(in_specs) and in_specs[j] == spec
         junk = max(junk, int(val.exprs.size) * np.dtype("bool" if dt == "bool" else dt).itemsize)
         group: list[str] = []
-        for k, e in enumerate(val.exprs.reshape(-1)):
-            line = f"  SD_STORE({vt}, {t}, op{j}, {k}, {e})"
-            (group if same and e == f"ld{j}_{k}" else stores).append(line)
+        flat = list(val.exprs.reshape(-1))
+        kept = [same and e == f"ld{j}_{k}" for k, e in enumerate(flat)]  # passed through
+        grouped = set()
+        if width == 8 and dt != "bool":  # whole groups of 8 written: one transpose
+            for g in range(len(flat) // 8):
+                if not any(kept[8 * g:8 * g + 8]):
+                    items = ", ".join(f"(vf)sd_{vt}({e})" for e in flat[8 * g:8 * g + 8])
+                    stores.append(f"  {{ const vf s8_[8] = {{{items}}}; sd_store8(op{j}, {32 * g}, s8_); }}")
+                    grouped.update(range(8 * g, 8 * g + 8))
+        for k, e in enumerate(flat):
+            if k not in grouped:
+                (group if kept[k] else stores).append(f"  SD_STORE({vt}, {t}, op{j}, {k}, {e})")
         if group:  # passed through: stored only when the output is not the input itself
             copies += [f"  if (out[{j}] != in[{j}] || out_stride[{j}] != in_stride[{j}]) {{"] + group + ["  }"]
     body = tr.lines + copies + stores
@@ -153,12 +197,24 @@ def translate_lanes(closed_jaxpr: Any, width: int, name: str = "sixdof_lanes", v
     for j in range(len(outs)):
         pointers.append(f"  char *op{j}[SD_W]; for (int l = 0; l < SD_W; l++) op{j}[l] = "
                         f"(l < nvalid && !(skip && skip[l])) ? (char *)out[{j}] + l * out_stride[{j}] : sd_junk;")
-    loads = [f"  SD_LOAD({tr.ctype(in_specs[i][1])}, {C_TYPES[in_specs[i][1]]}, ld{i}_{k}, ip{i}, {k})"
-             for i, k in used]
+    loads = []
+    groups = {(i, k // 8) for i, k in used if width == 8 and in_specs[i][1] != "bool"
+              and 8 * (k // 8 + 1) <= int(np.prod(in_specs[i][0], dtype=np.int64))}
+    for i, g in sorted(groups):
+        loads.append(f"  vf g{i}_{g}[8]; sd_load8(ip{i}, {32 * g}, g{i}_{g});")
+    for i, k in used:
+        vt, t = tr.ctype(in_specs[i][1]), C_TYPES[in_specs[i][1]]
+        if (i, k // 8) in groups:
+            loads.append(f"  const {vt} ld{i}_{k} = ({vt})g{i}_{k // 8}[{k % 8}];")
+        else:
+            loads.append(f"  SD_LOAD({vt}, {t}, ld{i}_{k}, ip{i}, {k})")
     head = (f'extern "C" void {name}(int nvalid, const uint8_t *skip, void *const *in, const int64_t *in_stride, '
             f"void *const *out, const int64_t *out_stride) {{\n"
             f"  static thread_local char sd_junk[{junk}] __attribute__((aligned(64))); /* skipped lanes' stores */")
-    return "\n".join([lane_prelude(width, vector_libm), head] + pointers + loads + body + ["}"]) + "\n"
+    # GCC inserts vzeroupper only from -O2 on; without it the scalar SSE code run after the lanes (the resets)
+    # ran 2x slower (AVX-SSE transitions)
+    tail = ["#if defined(__AVX__)", "  _mm256_zeroupper();", "#endif", "}"]
+    return "\n".join([lane_prelude(width, vector_libm), head] + pointers + loads + body + tail) + "\n"
 
 
 def lane_dtypes_ok(closed_jaxpr: Any) -> bool:
