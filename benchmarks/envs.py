@@ -305,6 +305,7 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
     worker = _Worker(py)
     dt_sixdof = float(cast(Any, gym.make("QuadHover-v0").unwrapped).params.dt)
     rows = []
+    native_lanes = "-"
     try:
         for n in sizes:
             cf_setup = worker.ask(f"setup {n}")
@@ -333,6 +334,7 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
                 return n
 
             run_native, native_venv = vector_stepper("QuadHover-v0", n, backend="native")
+            native_lanes = cast(Any, native_venv.unwrapped).native_lanes
 
             ours, ours_sh, theirs, ours_native = [], [], [], []
             for r in range(repeats):  # interleaved rounds, alternating who goes first
@@ -366,7 +368,8 @@ def compare_crazyflow(sizes: list[int], repeats: int, min_time: float) -> None:
     finally:
         worker.close()
     print(f"# QuadHover-v0 (sixdof, dt {dt_sixdof} s) vs DroneReachPos-v0 ({CRAZYFLOW}, jax {cf_setup['jax']}, "
-          f"dt {cf_setup['dt']} s); medians of {repeats} interleaved rounds; crazyflow steps block_until_ready")
+          f"dt {cf_setup['dt']} s); medians of {repeats} interleaved rounds; crazyflow steps block_until_ready; "
+          f"sixdof native: native_lanes={native_lanes!r}")
     header = ["N", "sixdof steps/s", "crazyflow steps/s", "sixdof sim s/s", "crazyflow sim s/s", "ratio steps/s",
               "ratio sim s/s", "sixdof native steps/s", "ratio native steps/s", "ratio native sim s/s"]
     if len(jax.local_devices()) > 1:

@@ -823,7 +823,10 @@ _ARGS = """
             "current_speed_max", "current.speed_sigma", "current.beta_sigma", "target_depth_range".
         backend: "auto" (JAX if installed, else numpy), "jax", "numpy" or "native" (the JAX step and reset
             traced and compiled to C, :mod:`sixdof.envs.native`: the same model and noise to float rounding,
-            ~10x the JAX single env's steps/s; needs a C compiler).
+            ~10x the JAX single env's steps/s; needs a C compiler). ``gymnasium.make_vec(id, n,
+            backend="native")`` runs it over the batch in C, 8 float32 sub-envs per SIMD call (a C++ compiler;
+            ``native_lanes``: "vector", the default, with glibc's vector math, equal to the single native env
+            to float rounding; "exact", bit for bit; "off", one sub-env per call; float64 has no lanes).
         render_mode: "rgb_array" or "human"; divergence_reward (-10).
         noise_stream (JAX and native backends): "counter" (default) or "split", the JAX noise stream
             (:mod:`sixdof.envs.noise`; "split", the stream before, hashes about twice per draw); the numpy

@@ -115,18 +115,19 @@ static inline vi sd_vi(vu x) {{ return (vi)x; }}
 static inline vb sd_vb(vi x) {{ return (x != 0) & 1; }} /* a comparison's -1 mask -> 1 */
 static inline vb sd_vb(int32_t x) {{ return sd_vb(x + (vi){{}}); }}
 /* the C library lane by lane (each lane bit-equal to the scalar call) */
-#define SD_LANE1(F) static inline vf F(vf x) {{ vf r; for (int l = 0; l < SD_W; l++) r[l] = F(x[l]); return r; }}
-#define SD_LANE2(F) static inline vf F(vf x, vf y) {{ vf r; for (int l = 0; l < SD_W; l++) r[l] = F(x[l], y[l]); return r; }} \\
+#define SD_CONST __attribute__((const)) /* a function of its arguments only: calls with equal ones are merged */
+#define SD_LANE1(F) static inline SD_CONST vf F(vf x) {{ vf r; for (int l = 0; l < SD_W; l++) r[l] = F(x[l]); return r; }}
+#define SD_LANE2(F) static inline SD_CONST vf F(vf x, vf y) {{ vf r; for (int l = 0; l < SD_W; l++) r[l] = F(x[l], y[l]); return r; }} \\
   static inline vf F(vf x, float y) {{ return F(x, sd_vf(y)); }} static inline vf F(float x, vf y) {{ return F(sd_vf(x), y); }}
-#define SD_MVEC1(F) extern "C" vf _ZGVdN8v_##F(vf); static inline vf F(vf x) {{ return _ZGVdN8v_##F(x); }}
-#define SD_MVEC2(F) extern "C" vf _ZGVdN8vv_##F(vf, vf); static inline vf F(vf x, vf y) {{ return _ZGVdN8vv_##F(x, y); }} \
+#define SD_MVEC1(F) extern "C" SD_CONST vf _ZGVdN8v_##F(vf); static inline vf F(vf x) {{ return _ZGVdN8v_##F(x); }}
+#define SD_MVEC2(F) extern "C" SD_CONST vf _ZGVdN8vv_##F(vf, vf); static inline vf F(vf x, vf y) {{ return _ZGVdN8vv_##F(x, y); }} \
   static inline vf F(vf x, float y) {{ return F(x, sd_vf(y)); }} static inline vf F(float x, vf y) {{ return F(sd_vf(x), y); }}
 {"#if !defined(__AVX2__)" + chr(10) + '#error "vector_libm: libmvec lane code needs AVX2"' + chr(10) + "#endif" if vector_libm else ""}
 {one}
 {two}
 {_EXACT_AVX if exact else ""}
 static inline vf fabsf(vf x) {{ return (vf)((vu)x & 0x7fffffffu); }}
-static inline vf sd_erfinvf(vf x) {{ vf r; for (int l = 0; l < SD_W; l++) r[l] = sd_erfinvf(x[l]); return r; }}
+static inline SD_CONST vf sd_erfinvf(vf x) {{ vf r; for (int l = 0; l < SD_W; l++) r[l] = sd_erfinvf(x[l]); return r; }}
 static inline vf sd_u2f(vu x) {{ return (vf)x; }}
 static inline vu sd_f2u(vf x) {{ return (vu)x; }}
 static inline vi sd_i2f32(vu x) {{ return (vi)x; }}
@@ -161,8 +162,8 @@ def translate_lanes(closed_jaxpr: Any, width: int, name: str = "sixdof_lanes", v
     args = []
     for i, (shape, dt) in enumerate(in_specs):
         tr.ctype(dt)  # raises for a dtype without lanes
-        flat = np.array([f"ld{i}_{k}" for k in range(int(np.prod(shape, dtype=np.int64)))], dtype=object)
-        args.append(_Value(flat.reshape(shape), dt))
+        names = np.array([f"ld{i}_{k}" for k in range(int(np.prod(shape, dtype=np.int64)))], dtype=object)
+        args.append(_Value(names.reshape(shape), dt))
     outs = tr.run(jaxpr, closed_jaxpr.consts, args)
     copies: list[str] = []
     stores: list[str] = []
@@ -176,7 +177,7 @@ def translate_lanes(closed_jaxpr: Any, width: int, name: str = "sixdof_lanes", v
         group: list[str] = []
         flat = list(val.exprs.reshape(-1))
         kept = [same and e == f"ld{j}_{k}" for k, e in enumerate(flat)]  # passed through
-        grouped = set()
+        grouped: set[int] = set()
         if width == 8 and dt != "bool":  # whole groups of 8 written: one transpose
             for g in range(len(flat) // 8):
                 if not any(kept[8 * g:8 * g + 8]):

@@ -3,7 +3,8 @@
 ``gym.make_vec(id, n, backend="native")`` builds a single native env (:mod:`sixdof.envs.native`: the JAX step
 and reset traced and compiled to C) and runs its step and reset for all sub-envs in one call of a small C batch
 runner, parallel over the CPU's cores with OpenMP when the compiler has it (``$OMP_NUM_THREADS`` caps the
-threads). The state of the whole batch lives in numpy arrays, one row per sub-env, updated in place (the
+threads). In float32 the step is also translated to SIMD lane code (:mod:`sixdof.envs.jaxpr_c_lanes`, 8
+sub-envs per call, ``native_lanes``, see :func:`lane_function`); the resets stay one sub-env per call. The state of the whole batch lives in numpy arrays, one row per sub-env, updated in place (the
 translated functions compute every output before writing one, and skip the elements passed through unchanged,
 such as the parameters). One more C pass turns the step's packed rows into the vector env's outputs (the observation
 clipped to its space, reward, flags, info values and true state; the rows reset in this call take their reset
@@ -12,8 +13,8 @@ observation), so a step costs two C calls and no per-column numpy work.
 Autoreset NEXT_STEP (Gymnasium's default): the call after an episode end resets that sub-env from its carried
 key (as a single env's ``reset()`` does) and returns its first observation with reward 0; SAME_STEP: the ending
 step resets it at once and puts the last observation in ``info["final_obs"]``. Sub-env i equals a native single
-env reset with ``seed + i`` (then ``reset()`` at each episode end) bit for bit, and the JAX vector env to float
-rounding.
+env reset with ``seed + i`` (then ``reset()`` at each episode end) bit for bit (``native_lanes`` "exact" or
+"off"; "vector" to float rounding), and the JAX vector env to float rounding.
 """
 
 from __future__ import annotations

@@ -153,8 +153,12 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
 
     ``backend="native"``: no JAX at run time; the single native env's compiled C step and reset run over the
     batch in one C loop on the CPU cores (:mod:`sixdof.envs.native_vector`; no sharding; ``carry``/``rollout``
-    are JAX-only). Sub-env i then equals ``gym.make(id, backend="native")``
-    reset with seed + i bit for bit.
+    are JAX-only). In float32 the step runs as SIMD lane code, 8 sub-envs per call (``native_lanes``, the mode
+    in the attribute of that name after construction): "vector" (the default) with glibc's vector math
+    (libmvec), sub-env i equal to ``gym.make(id, backend="native")`` reset with seed + i to float rounding;
+    "exact", the C library lane by lane, bit for bit; "off", one sub-env per call, bit for bit. A mode that
+    cannot be built here (no C++ compiler, no AVX2, float64) falls back to the next, with a warning when it
+    was asked for.
     """
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 25, "autoreset_mode": None}
