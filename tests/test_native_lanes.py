@@ -3,6 +3,7 @@ of rows, against the scalar translation of the same jaxpr (row by row) and again
 
 from __future__ import annotations
 
+import os
 import shutil
 
 import numpy as np
@@ -16,7 +17,7 @@ from sixdof.envs.jaxpr_c_lanes import UnsupportedPrimitive, translate_lanes  # n
 from sixdof.envs.native import NativeFunction, _build  # noqa: E402
 
 pytestmark = pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None, reason="no C++ compiler")
-AVX2 = "avx2" in open("/proc/cpuinfo").read() if shutil.os.path.exists("/proc/cpuinfo") else False
+AVX2 = os.path.exists("/proc/cpuinfo") and "avx2" in open("/proc/cpuinfo").read()
 
 
 def _kernel(x, u, i, b, key):
