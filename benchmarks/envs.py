@@ -518,10 +518,11 @@ def print_rate_table(ids: list[str], sizes: list[int], repeats: int, min_time: f
         row += [fmt_rate(rate[(env_id, n)]) for n in sizes] + [fmt_rate(rate[(env_id, "native", big)])]
         if ratio:
             row.append(f"{rate[(REFERENCE_ID, big)] / rate[(env_id, big)]:.2f}x")
+            row.append(f"{rate[(REFERENCE_ID, 'native', big)] / rate[(env_id, 'native', big)]:.2f}x")
         rows.append(row)
     print_table(["env id", "dt / substeps", "single make (JAX)", "single make (native)", "single make (numpy)"]
                 + [f"make_vec N={n}" for n in sizes] + [f"make_vec native N={big}"]
-                + ([f"{REFERENCE_ID} / id at N={big}"] if ratio else []), rows)
+                + ([f"{REFERENCE_ID} / id at N={big}", f"{REFERENCE_ID} / id, native N={big}"] if ratio else []), rows)
 
 
 def print_graph(ids: list[str], sizes: list[int]) -> None:

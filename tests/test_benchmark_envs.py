@@ -29,14 +29,15 @@ def test_rate_table_has_the_quad_ratio_column(capsys):
     print_rate_table([REFERENCE_ID, "AUVDepth-v0"], [2], repeats=1, min_time=0.01)
     lines = capsys.readouterr().out.splitlines()
     header = [c.strip() for c in lines[-4].split("|")[1:-1]]
-    assert header[-1] == f"{REFERENCE_ID} / id at N=2" and header[-2] == "make_vec native N=2"
-    assert header[-3] == "make_vec N=2"  # the ratio is of the JAX vector envs
+    assert header[-2:] == [f"{REFERENCE_ID} / id at N=2", f"{REFERENCE_ID} / id, native N=2"]
+    assert header[-3] == "make_vec native N=2" and header[-4] == "make_vec N=2"
     rows = {cells[0]: cells for cells in ([c.strip() for c in line.split("|")[1:-1]] for line in lines[-2:])}
-    assert rows[REFERENCE_ID][-1] == "1.00x"
-    quad, auv = (float(rows[i][-3].replace(",", "")) for i in (REFERENCE_ID, "AUVDepth-v0"))
-    assert rows["AUVDepth-v0"][-1].endswith("x")
-    assert float(rows["AUVDepth-v0"][-1][:-1]) == pytest.approx(quad / auv, abs=0.006)  # the rates print rounded
-    assert all(float(c.replace(",", "")) > 0 for c in rows["AUVDepth-v0"][2:-1])
+    assert rows[REFERENCE_ID][-2:] == ["1.00x", "1.00x"]
+    for ratio_col, rate_col in ((-2, -4), (-1, -3)):  # the JAX vector envs' ratio, then the native ones'
+        quad, auv = (float(rows[i][rate_col].replace(",", "")) for i in (REFERENCE_ID, "AUVDepth-v0"))
+        assert rows["AUVDepth-v0"][ratio_col].endswith("x")
+        assert float(rows["AUVDepth-v0"][ratio_col][:-1]) == pytest.approx(quad / auv, abs=0.006)  # rates print rounded
+    assert all(float(c.replace(",", "")) > 0 for c in rows["AUVDepth-v0"][2:-2])
 
 
 if __name__ == "__main__":  # pragma: no cover
