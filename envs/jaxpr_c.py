@@ -276,12 +276,13 @@ class _Translator(StructuredRules):
             flo, fhi = (_literal(lo, src), _literal(hi, src)) if self.lanes else (repr(float(lo)), repr(float(hi)))
             return self.elementwise(dst, lambda a: (f"({a} != {a} ? ({t})0 : ({a} <= {flo} ? {_literal(lo, dst)} : "
                                                     f"({a} >= {fhi} ? {_literal(hi, dst)} : {convert(a)})))"), *ins)
-        return self.elementwise(dst, lambda a: convert(a) if self.lanes else f"(({t}){a})", *ins)
+        return self.elementwise(dst, convert, *ins)
 
     def p_bitcast_convert_type(self, ins, p, avals):
         src, dst = ins[0].dtype, _dt(avals[0])
         fns = {("uint32", "float32"): "sd_u2f", ("float32", "uint32"): "sd_f2u", ("uint64", "float64"): "sd_u2d",
-               ("float64", "uint64"): "sd_d2u", ("uint32", "int32"): "sd_i2f32", ("int32", "uint32"): "sd_i2u" if self.lanes else "(uint32_t)"}
+               ("float64", "uint64"): "sd_d2u", ("uint32", "int32"): "sd_i2f32",
+               ("int32", "uint32"): "sd_i2u" if self.lanes else "(uint32_t)"}
         if (src, dst) not in fns:
             raise UnsupportedPrimitive(f"bitcast_convert_type {src} -> {dst}")
         fn = fns[(src, dst)]

@@ -4,9 +4,10 @@
 and reset traced and compiled to C) and runs its step and reset for all sub-envs in one call of a small C batch
 runner, parallel over the CPU's cores with OpenMP when the compiler has it (``$OMP_NUM_THREADS`` caps the
 threads). In float32 the step is also translated to SIMD lane code (:mod:`sixdof.envs.jaxpr_c_lanes`, 8
-sub-envs per call, ``native_lanes``, see :func:`lane_function`); the resets stay one sub-env per call. The state of the whole batch lives in numpy arrays, one row per sub-env, updated in place (the
-translated functions compute every output before writing one, and skip the elements passed through unchanged,
-such as the parameters). One more C pass turns the step's packed rows into the vector env's outputs (the observation
+sub-envs per call, ``native_lanes``, see :func:`lane_function`); the resets stay one sub-env per call. The
+state of the whole batch lives in numpy arrays, one row per sub-env, updated in place (the translated functions
+compute every output before writing one, and skip the elements passed through unchanged, such as the
+parameters). One more C pass turns the step's packed rows into the vector env's outputs (the observation
 clipped to its space, reward, flags, info values and true state; the rows reset in this call take their reset
 observation), so a step costs two C calls and no per-column numpy work.
 
@@ -227,7 +228,8 @@ class NativeBatch:
         self._reset = _Call(reset_fn, [self._state[0]] + self.params, shared, reset_outs)  # from the carried key
         self._seed = _Call(reset_fn, [self.seed_keys] + self.params, shared, reset_outs)
         address, self.lanes = lane_function(step_fn, lanes, warn)
-        self._lane_step = None if not address else _Call(address, self._step.ins, [False] * (nstate + 1), self._step.outs)
+        self._lane_step = None if not address else _Call(address, self._step.ins, [False] * (nstate + 1),
+                                                         self._step.outs)
         _runner()
 
     @property

@@ -299,6 +299,12 @@ def test_native_env_in_float32_follows_the_jax_env():
         "    if (ref[2] | ref[3]).any(): break\n"
         "    assert np.allclose(got[0], ref[0], rtol=1e-4, atol=1e-4) and np.array_equal(got[2], ref[2]), k\n"
         "assert k >= 10, k\n"
+        # the marine steps (other primitives: the AUV's fins, the ROV's rate-limited thrusters) build as lanes too
+        "for eid in ('AUVDepth-v0', 'ROVStationKeep-v0'):\n"
+        "    mv = gym.make_vec(eid, 3, backend='native')\n"
+        "    assert mv.unwrapped.native_lanes == 'vector' or not lanes_here, (eid, mv.unwrapped.native_lanes)\n"
+        "    mo, _ = mv.reset(seed=0); mo2 = mv.step(np.zeros((3,) + mv.single_action_space.shape, np.float32))[0]\n"
+        "    assert np.all(np.isfinite(mo2)) and not np.array_equal(mo, mo2)\n"
         "print('ok')\n")
     import os
     import subprocess
