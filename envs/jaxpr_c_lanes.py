@@ -4,7 +4,8 @@ The same translator as :mod:`sixdof.envs.jaxpr_c` (the same rules, the same jaxp
 lane mode: every value is a vector of one element per sub-env (``vf``/``vu``/``vi``/``vb``, GCC's vector
 extensions), so the straight-line step becomes SIMD code over W sub-envs. Arithmetic is the same IEEE
 operations in the same order (``-ffp-contract=off``), selects are vector selects (C++'s ``?:`` on vectors),
-and the C library's functions run lane by lane, so each lane equals the scalar function bit for bit.
+and the C library's functions run lane by lane, so each lane equals the scalar function bit for bit; with
+``vector_libm`` glibc's vector math (libmvec) replaces them, and the lanes equal it to float rounding.
 
 Entry point: :func:`translate_lanes` gives the source of ::
 
@@ -26,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from sixdof.envs.jaxpr_c_base import _LIBM, _PRELUDE, C_TYPES, LANE_TYPES, UnsupportedPrimitive, _dt, _Value
+from sixdof.envs.jaxpr_c_base import _LIBM, _PRELUDE, C_TYPES, UnsupportedPrimitive, _dt, _Value
 from sixdof.envs.jaxpr_c import _Translator
 
-__all__ = ["translate_lanes", "lane_prelude", "lane_dtypes_ok", "UnsupportedPrimitive"]
+__all__ = ["translate_lanes", "lane_prelude", "UnsupportedPrimitive"]
 
 _ONE_ARG = sorted({f + "f" for f in _LIBM.values()} | {"rintf", "roundf"})
 _TWO_ARG = ("powf", "atan2f", "fmodf")
@@ -39,7 +40,6 @@ _TWO_ARG = ("powf", "atan2f", "fmodf")
 _MVEC_ONE = ("acosf", "acoshf", "asinf", "asinhf", "atanf", "atanhf", "cbrtf", "cosf", "coshf", "erfcf", "erff", "exp2f",
              "expf", "expm1f", "log1pf", "logf", "sinf", "sinhf", "tanf", "tanhf")
 _MVEC_TWO = ("atan2f", "powf")
-#: 8 lanes: the correctly rounded functions as AVX instructions where the target has AVX, else lane by lane
 #: 8 lanes: 8 consecutive 4-byte elements of 8 rows moved as one 8 x 8 transpose (AVX shuffles; plain loops
 #: without AVX) instead of one gather or 8 scalar stores per element
 _GROUPS = """#if defined(__AVX__)
@@ -72,6 +72,7 @@ static inline void sd_store8(char *const *p, int64_t off, const vf *in) {
   for (int k = 0; k < 8; k++) for (int l = 0; l < 8; l++) { float v = in[k][l]; memcpy(p[l] + off + 4 * k, &v, 4); }
 }
 #endif"""
+#: 8 lanes: the correctly rounded functions as AVX instructions where the target has AVX, else lane by lane
 _EXACT_AVX = """#if defined(__AVX__)
 static inline vf sqrtf(vf x) { return (vf)_mm256_sqrt_ps((__m256)x); }
 static inline vf floorf(vf x) { return (vf)_mm256_round_ps((__m256)x, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC); }
@@ -89,6 +90,8 @@ def lane_prelude(width: int, vector_libm: bool = False) -> str:
     """The C++ helpers lane code includes: the scalar prelude, the lane types and their overloads. With
     ``vector_libm`` (8 lanes, AVX2) the functions glibc's libmvec has run as one vector call (its accuracy,
     a few ulp, not the scalar functions' last bits); the others lane by lane."""
+    if vector_libm and width != 8:
+        raise ValueError(f"vector_libm: libmvec's AVX2 functions take 8 lanes, got width={width}")
     mvec1 = _MVEC_ONE if vector_libm else ()
     mvec2 = _MVEC_TWO if vector_libm else ()
     exact = ("sqrtf", "floorf", "ceilf", "rintf") if width == 8 else ()  # correctly rounded: AVX instructions
@@ -120,7 +123,7 @@ static inline vb sd_vb(int32_t x) {{ return sd_vb(x + (vi){{}}); }}
 #define SD_LANE2(F) static inline SD_CONST vf F(vf x, vf y) {{ vf r; for (int l = 0; l < SD_W; l++) r[l] = F(x[l], y[l]); return r; }} \\
   static inline vf F(vf x, float y) {{ return F(x, sd_vf(y)); }} static inline vf F(float x, vf y) {{ return F(sd_vf(x), y); }}
 #define SD_MVEC1(F) extern "C" SD_CONST vf _ZGVdN8v_##F(vf); static inline vf F(vf x) {{ return _ZGVdN8v_##F(x); }}
-#define SD_MVEC2(F) extern "C" SD_CONST vf _ZGVdN8vv_##F(vf, vf); static inline vf F(vf x, vf y) {{ return _ZGVdN8vv_##F(x, y); }} \
+#define SD_MVEC2(F) extern "C" SD_CONST vf _ZGVdN8vv_##F(vf, vf); static inline vf F(vf x, vf y) {{ return _ZGVdN8vv_##F(x, y); }} \\
   static inline vf F(vf x, float y) {{ return F(x, sd_vf(y)); }} static inline vf F(float x, vf y) {{ return F(sd_vf(x), y); }}
 {"#if !defined(__AVX2__)" + chr(10) + '#error "vector_libm: libmvec lane code needs AVX2"' + chr(10) + "#endif" if vector_libm else ""}
 {one}
@@ -216,10 +219,3 @@ def translate_lanes(closed_jaxpr: Any, width: int, name: str = "sixdof_lanes", v
     # ran 2x slower (AVX-SSE transitions)
     tail = ["#if defined(__AVX__)", "  _mm256_zeroupper();", "#endif", "}"]
     return "\n".join([lane_prelude(width, vector_libm), head] + pointers + loads + body + tail) + "\n"
-
-
-def lane_dtypes_ok(closed_jaxpr: Any) -> bool:
-    """Whether every input and output leaf of ``closed_jaxpr`` has a lane type (a quick check before tracing)."""
-    avals = [v.aval for v in closed_jaxpr.jaxpr.invars] + [v.aval for v in closed_jaxpr.jaxpr.outvars]
-    return all(_dt(a) in LANE_TYPES for a in avals)
-

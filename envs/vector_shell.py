@@ -186,7 +186,8 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         if int(num_envs) < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         if native_lanes is not None and backend != "native":
-            raise ValueError(f"native_lanes={native_lanes!r} applies to backend='native' only (got backend={backend!r})")
+            raise ValueError(f"native_lanes={native_lanes!r} applies to backend='native' only "
+                             f"(got backend={backend!r})")
         enable_compile_cache()
         mode = gym.vector.AutoresetMode(autoreset_mode or gym.vector.AutoresetMode.NEXT_STEP)
         if mode == gym.vector.AutoresetMode.DISABLED:
@@ -208,6 +209,7 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         self._core = _Core(task, _validate_spec(self.params, randomize), divergence_reward, noise_stream)
         self.backend = backend
         self._native: Any = None
+        self.native_lanes: str | None = None  # backend="native": the lane mode the step runs in
         self._renderer: Any = None
         if backend == "native":
             self._init_native(randomize, divergence_reward, noise_stream, num_shards, native_lanes)
