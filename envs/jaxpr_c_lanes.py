@@ -176,7 +176,7 @@ def translate_lanes(closed_jaxpr: Any, width: int, name: str = "sixdof_lanes", v
         vt, t = tr.ctype(dt), C_TYPES[dt]
         spec = (tuple(val.exprs.shape), dt)
         same = j < len(in_specs) and in_specs[j] == spec
-        junk = max(junk, int(val.exprs.size) * np.dtype("bool" if dt == "bool" else dt).itemsize)
+        junk = max(junk, int(val.exprs.size) * np.dtype(dt).itemsize)
         group: list[str] = []
         flat = list(val.exprs.reshape(-1))
         kept = [same and e == f"ld{j}_{k}" for k, e in enumerate(flat)]  # passed through

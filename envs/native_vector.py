@@ -159,6 +159,12 @@ _LANE_FLAGS = ("-march=native",)  # -O1 (CFLAGS): -O2 ran 1.04x faster and built
 _LANE_LIBS: dict[tuple[int, str], Any] = {}  # (id of the step's jaxpr, mode) -> loaded lane function
 
 
+def check_lane_mode(mode: str) -> None:
+    """Raise a ValueError naming ``mode`` unless it is one of :data:`LANE_MODES`."""
+    if mode not in LANE_MODES:
+        raise ValueError(f"native_lanes must be one of {', '.join(map(repr, LANE_MODES))}, got {mode!r}")
+
+
 def lane_function(step_fn: NativeFunction, mode: str, warn: bool = False) -> tuple[int, str]:
     """The address of ``step_fn`` as lane code (:mod:`sixdof.envs.jaxpr_c_lanes`) and the mode it was built in.
 
@@ -168,8 +174,7 @@ def lane_function(step_fn: NativeFunction, mode: str, warn: bool = False) -> tup
     dtype without lanes such as float64) the next is tried (``warn``: with a warning naming why); "off" (or
     nothing builds): address 0, the scalar step.
     """
-    if mode not in LANE_MODES:
-        raise ValueError(f"native_lanes must be one of {', '.join(map(repr, LANE_MODES))}, got {mode!r}")
+    check_lane_mode(mode)
     from sixdof.envs.jaxpr_c_lanes import UnsupportedPrimitive, translate_lanes
 
     for tried in LANE_MODES[LANE_MODES.index(mode):-1]:
@@ -228,8 +233,11 @@ class NativeBatch:
         self._reset = _Call(reset_fn, [self._state[0]] + self.params, shared, reset_outs)  # from the carried key
         self._seed = _Call(reset_fn, [self.seed_keys] + self.params, shared, reset_outs)
         address, self.lanes = lane_function(step_fn, lanes, warn)
-        self._lane_step = None if not address else _Call(address, self._step.ins, [False] * (nstate + 1),
-                                                         self._step.outs)
+        # the step call and its block width, chosen once: the lane step over blocks, or the scalar step per row
+        self._stepper, self._step_width = self._step, 0
+        if address:
+            self._stepper = _Call(address, self._step.ins, [False] * (nstate + 1), self._step.outs)
+            self._step_width = LANE_WIDTH
         _runner()
 
     @property
@@ -254,9 +262,7 @@ class NativeBatch:
         """Sub-envs with ``needs_reset`` reset (``reset_obs``/``reset_truth``), the others step (``packed``)."""
         self.actions[...] = actions
         mask = np.ascontiguousarray(needs_reset, dtype=bool)
-        lanes = self._lane_step is not None
-        _run(self.num_envs, mask if mask.any() else None, self._lane_step if lanes else self._step, self._reset,
-             LANE_WIDTH if lanes else 0)
+        _run(self.num_envs, mask if mask.any() else None, self._stepper, self._reset, self._step_width)
 
 
 class NativeVectorEngine:

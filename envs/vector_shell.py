@@ -482,10 +482,10 @@ class SixDofVectorEnv(gym.vector.VectorEnv):
         """backend="native": a single native env's compiled step and reset run over the batch in C
         (:class:`~sixdof.envs.native_vector.NativeVectorEngine`), the step as SIMD lane code unless ``lanes`` is
         "off" (None: "vector" where it builds; ``native_lanes`` attribute: the mode it runs in); no sharding."""
-        from sixdof.envs.native_vector import LANE_MODES, NativeVectorEngine
+        from sixdof.envs.native_vector import NativeVectorEngine, check_lane_mode
 
-        if lanes is not None and lanes not in LANE_MODES:
-            raise ValueError(f"native_lanes must be one of {', '.join(map(repr, LANE_MODES))}, got {lanes!r}")
+        if lanes is not None:
+            check_lane_mode(lanes)  # before the single env compiles
 
         if num_shards not in (None, 1):
             raise ValueError(f"backend='native' does not shard (it threads over the CPU cores), got num_shards={num_shards}")
