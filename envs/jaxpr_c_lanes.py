@@ -12,12 +12,14 @@ Entry point: :func:`translate_lanes` gives the source of ::
     extern "C" void NAME(int nvalid, const uint8_t *skip, void *const *in, const int64_t *in_stride,
                          void *const *out, const int64_t *out_stride)
 
-Lane ``l`` reads input leaf ``i`` at ``in[i] + l * in_stride[i]`` bytes (a row of a row-major batch; stride 0:
-shared) and writes output leaf ``j`` at ``out[j] + l * out_stride[j]``. Lanes ``l >= nvalid`` (a partial last
-block) and lanes with ``skip[l]`` compute on a valid row and write nowhere. Every output is computed before the
-first store, so an output may be its own input (the state updated in place); an element passed through unchanged
-is then not stored. Only 32-bit dtypes have lanes: anything else raises :class:`UnsupportedPrimitive`, and the
-caller keeps the scalar function.
+The batch is stored as tiles of W rows, element-major inside a tile (:class:`sixdof.envs.native_vector.Tiles`):
+lane ``l`` reads element ``k`` of input leaf ``i`` at ``in[i] + k * in_stride[i] + 4 l`` bytes and writes element
+``k`` of output leaf ``j`` at ``out[j] + k * out_stride[j] + 4 l``, so one element of W sub-envs is one vector
+load or store (bool: a 4-byte 0/1 lane in memory). All W lanes are read and computed; lanes ``l >= nvalid`` (a
+partial last tile) are padding, written like the others; lanes with ``skip[l]`` keep their outputs' old values.
+Every output is computed before the first store, so an output may be its own input (the state updated in place);
+an element passed through unchanged is then not stored. Only 32-bit dtypes and bool have lanes: anything else
+raises :class:`UnsupportedPrimitive`, and the caller keeps the scalar function.
 """
 
 from __future__ import annotations
@@ -40,38 +42,6 @@ _TWO_ARG = ("powf", "atan2f", "fmodf")
 _MVEC_ONE = ("acosf", "acoshf", "asinf", "asinhf", "atanf", "atanhf", "cbrtf", "cosf", "coshf", "erfcf", "erff", "exp2f",
              "expf", "expm1f", "log1pf", "logf", "sinf", "sinhf", "tanf", "tanhf")
 _MVEC_TWO = ("atan2f", "powf")
-#: 8 lanes: 8 consecutive 4-byte elements of 8 rows moved as one 8 x 8 transpose (AVX shuffles; plain loops
-#: without AVX) instead of one gather or 8 scalar stores per element
-_GROUPS = """#if defined(__AVX__)
-static inline void sd_tr8(__m256 *r) {
-  __m256 t[8], s[8];
-  for (int k = 0; k < 8; k += 2) { t[k] = _mm256_unpacklo_ps(r[k], r[k + 1]); t[k + 1] = _mm256_unpackhi_ps(r[k], r[k + 1]); }
-  for (int k = 0; k < 8; k += 4) {
-    s[k] = _mm256_shuffle_ps(t[k], t[k + 2], 0x44); s[k + 1] = _mm256_shuffle_ps(t[k], t[k + 2], 0xEE);
-    s[k + 2] = _mm256_shuffle_ps(t[k + 1], t[k + 3], 0x44); s[k + 3] = _mm256_shuffle_ps(t[k + 1], t[k + 3], 0xEE);
-  }
-  for (int k = 0; k < 4; k++) { r[k] = _mm256_permute2f128_ps(s[k], s[k + 4], 0x20); r[k + 4] = _mm256_permute2f128_ps(s[k], s[k + 4], 0x31); }
-}
-static inline void sd_load8(const char *const *p, int64_t off, vf *out) {
-  __m256 r[8];
-  for (int l = 0; l < 8; l++) r[l] = _mm256_loadu_ps((const float *)(p[l] + off));
-  sd_tr8(r);
-  for (int k = 0; k < 8; k++) out[k] = (vf)r[k];
-}
-static inline void sd_store8(char *const *p, int64_t off, const vf *in) {
-  __m256 r[8];
-  for (int k = 0; k < 8; k++) r[k] = (__m256)in[k];
-  sd_tr8(r);
-  for (int l = 0; l < 8; l++) _mm256_storeu_ps((float *)(p[l] + off), r[l]);
-}
-#else
-static inline void sd_load8(const char *const *p, int64_t off, vf *out) {
-  for (int k = 0; k < 8; k++) for (int l = 0; l < 8; l++) { float v; memcpy(&v, p[l] + off + 4 * k, 4); out[k][l] = v; }
-}
-static inline void sd_store8(char *const *p, int64_t off, const vf *in) {
-  for (int k = 0; k < 8; k++) for (int l = 0; l < 8; l++) { float v = in[k][l]; memcpy(p[l] + off + 4 * k, &v, 4); }
-}
-#endif"""
 #: 8 lanes: the correctly rounded functions as AVX instructions where the target has AVX, else lane by lane
 _EXACT_AVX = """#if defined(__AVX__)
 static inline vf sqrtf(vf x) { return (vf)_mm256_sqrt_ps((__m256)x); }
@@ -147,9 +117,19 @@ static inline void sd_threefry2x32(vu k1, vu k2, vu x1, vu x2, vu *out) {{
   }}
   out[0] = a; out[1] = b;
 }}
-{_GROUPS if width == 8 else ""}
-#define SD_LOAD(VT, T, NAME, P, K) VT NAME; for (int l = 0; l < SD_W; l++) NAME[l] = ((const T *)P[l])[K];
-#define SD_STORE(VT, T, P, K, E) {{ const VT s_ = sd_##VT(E); for (int l = 0; l < SD_W; l++) ((T *)P[l])[K] = (T)s_[l]; }}
+/* one element of a tile's W lanes: one vector load / store (unaligned: numpy aligns buffers to 16 bytes) */
+typedef float vfu __attribute__((vector_size(4 * SD_W), aligned(4)));
+typedef uint32_t vuu __attribute__((vector_size(4 * SD_W), aligned(4)));
+typedef int32_t viu __attribute__((vector_size(4 * SD_W), aligned(4)));
+static inline vf sd_ld_vf(const char *p) {{ return *(const vfu *)p; }}
+static inline vu sd_ld_vu(const char *p) {{ return *(const vuu *)p; }}
+static inline vi sd_ld_vi(const char *p) {{ return *(const viu *)p; }}
+static inline vb sd_ld_vb(const char *p) {{ return sd_vb(sd_ld_vi(p)); }} /* bool: a 4-byte 0/1 lane in memory */
+/* skipped lanes (keep: -1) keep the old value */
+static inline void sd_st_vf(char *p, vf v, int any, vi keep) {{ vfu *q = (vfu *)p; *q = any ? (keep ? *q : v) : v; }}
+static inline void sd_st_vu(char *p, vu v, int any, vi keep) {{ vuu *q = (vuu *)p; *q = any ? (keep ? *q : v) : v; }}
+static inline void sd_st_vi(char *p, vi v, int any, vi keep) {{ viu *q = (viu *)p; *q = any ? (keep ? *q : v) : v; }}
+static inline void sd_st_vb(char *p, vb v, int any, vi keep) {{ sd_st_vi(p, sd_vb(v), any, keep); }}
 """
 
 
@@ -170,51 +150,28 @@ def translate_lanes(closed_jaxpr: Any, width: int, name: str = "sixdof_lanes", v
     outs = tr.run(jaxpr, closed_jaxpr.consts, args)
     copies: list[str] = []
     stores: list[str] = []
-    junk = 64
     for j, val in enumerate(outs):
-        dt = val.dtype
-        vt, t = tr.ctype(dt), C_TYPES[dt]
-        spec = (tuple(val.exprs.shape), dt)
-        same = j < len(in_specs) and in_specs[j] == spec
-        junk = max(junk, int(val.exprs.size) * np.dtype(dt).itemsize)
+        vt = tr.ctype(val.dtype)
+        same = j < len(in_specs) and in_specs[j] == (tuple(val.exprs.shape), val.dtype)
         group: list[str] = []
-        flat = list(val.exprs.reshape(-1))
-        kept = [same and e == f"ld{j}_{k}" for k, e in enumerate(flat)]  # passed through
-        grouped: set[int] = set()
-        if width == 8 and dt != "bool":  # whole groups of 8 written: one transpose
-            for g in range(len(flat) // 8):
-                if not any(kept[8 * g:8 * g + 8]):
-                    items = ", ".join(f"(vf)sd_{vt}({e})" for e in flat[8 * g:8 * g + 8])
-                    stores.append(f"  {{ const vf s8_[8] = {{{items}}}; sd_store8(op{j}, {32 * g}, s8_); }}")
-                    grouped.update(range(8 * g, 8 * g + 8))
-        for k, e in enumerate(flat):
-            if k not in grouped:
-                (group if kept[k] else stores).append(f"  SD_STORE({vt}, {t}, op{j}, {k}, {e})")
+        for k, e in enumerate(val.exprs.reshape(-1)):
+            line = f"  sd_st_{vt}(op{j} + {k} * os{j}, sd_{vt}({e}), sd_any, sd_keep);"
+            (group if same and e == f"ld{j}_{k}" else stores).append(line)
         if group:  # passed through: stored only when the output is not the input itself
             copies += [f"  if (out[{j}] != in[{j}] || out_stride[{j}] != in_stride[{j}]) {{"] + group + ["  }"]
     body = tr.lines + copies + stores
     used = sorted({(int(a), int(b)) for line in body for a, b in _LOADED_REF.findall(line)})
-    pointers = []
-    for i, (shape, dt) in enumerate(in_specs):
-        pointers.append(f"  const char *ip{i}[SD_W]; for (int l = 0; l < SD_W; l++) "
-                        f"ip{i}[l] = (const char *)in[{i}] + (l < nvalid ? l : 0) * in_stride[{i}];")
+    pointers = ["  (void)nvalid; /* lanes past it are padding columns, computed and written like the others */",
+                "  vi sd_keep = {}; int sd_any = 0;",
+                "  if (skip) for (int l = 0; l < SD_W; l++) if (skip[l]) { sd_keep[l] = -1; sd_any = 1; }"]
+    for i in range(len(in_specs)):
+        pointers.append(f"  const char *ip{i} = (const char *)in[{i}]; const int64_t is{i} = in_stride[{i}];")
     for j in range(len(outs)):
-        pointers.append(f"  char *op{j}[SD_W]; for (int l = 0; l < SD_W; l++) op{j}[l] = "
-                        f"(l < nvalid && !(skip && skip[l])) ? (char *)out[{j}] + l * out_stride[{j}] : sd_junk;")
-    loads = []
-    groups = {(i, k // 8) for i, k in used if width == 8 and in_specs[i][1] != "bool"
-              and 8 * (k // 8 + 1) <= int(np.prod(in_specs[i][0], dtype=np.int64))}
-    for i, g in sorted(groups):
-        loads.append(f"  vf g{i}_{g}[8]; sd_load8(ip{i}, {32 * g}, g{i}_{g});")
-    for i, k in used:
-        vt, t = tr.ctype(in_specs[i][1]), C_TYPES[in_specs[i][1]]
-        if (i, k // 8) in groups:
-            loads.append(f"  const {vt} ld{i}_{k} = ({vt})g{i}_{k // 8}[{k % 8}];")
-        else:
-            loads.append(f"  SD_LOAD({vt}, {t}, ld{i}_{k}, ip{i}, {k})")
+        pointers.append(f"  char *op{j} = (char *)out[{j}]; const int64_t os{j} = out_stride[{j}];")
+    loads = [f"  const {tr.ctype(in_specs[i][1])} ld{i}_{k} = sd_ld_{tr.ctype(in_specs[i][1])}(ip{i} + {k} * is{i});"
+             for i, k in used]
     head = (f'extern "C" void {name}(int nvalid, const uint8_t *skip, void *const *in, const int64_t *in_stride, '
-            f"void *const *out, const int64_t *out_stride) {{\n"
-            f"  static thread_local char sd_junk[{junk}] __attribute__((aligned(64))); /* skipped lanes' stores */")
+            f"void *const *out, const int64_t *out_stride) {{")
     # GCC inserts vzeroupper only from -O2 on; without it the scalar SSE code run after the lanes (the resets)
     # ran 2x slower (AVX-SSE transitions)
     tail = ["#if defined(__AVX__)", "  _mm256_zeroupper();", "#endif", "}"]

@@ -34,16 +34,47 @@ __all__ = ["NativeBatch", "NativeVectorEngine"]
 _RUNNER = r"""
 #include <stdint.h>
 typedef void (*sd_fn)(void **, void **);
-/* one compiled function over the rows: argument k of row i at in[k] + i * in_stride[k] bytes (stride 0: shared
-   by all rows) */
-typedef struct { sd_fn fn; int nin; void **in; const int64_t *in_stride; int nout; void **out;
-                 const int64_t *out_stride; } sd_call;
+/* one compiled function over the rows. Argument k's layout is in[k] and, in lay_in[k * 4 + 0..3], (stride, col, n,
+   tile): element e of row i is at in[k] + (i / tile) * stride + (i % tile) * 4 + e * col bytes. tile 1, col 0: a
+   row-major batch (stride 0: shared by all rows); tile W: tiles of W rows, element-major inside a tile (4-byte
+   elements, col = 4 W), which a scalar call reads through a contiguous copy of the row's n elements (outputs:
+   written back after the call). */
+typedef struct { sd_fn fn; int nin; void **in; const int64_t *lay_in; int nout; void **out; const int64_t *lay_out; } sd_call;
+
+static inline char *sd_row(void *base, const int64_t *lay, int64_t i) {
+  return (char *)base + (i / lay[3]) * lay[0] + (i % lay[3]) * 4;
+}
 
 static void sd_run(const sd_call *c, int64_t i) {
   void *pi[c->nin > 0 ? c->nin : 1], *po[c->nout > 0 ? c->nout : 1];
-  for (int k = 0; k < c->nin; k++) pi[k] = (char *)c->in[k] + i * c->in_stride[k];
-  for (int k = 0; k < c->nout; k++) po[k] = (char *)c->out[k] + i * c->out_stride[k];
+  int64_t need = 0, at = 0;
+  for (int k = 0; k < c->nin; k++) need += c->lay_in[4 * k + 1] ? c->lay_in[4 * k + 2] : 0;
+  for (int k = 0; k < c->nout; k++) need += c->lay_out[4 * k + 1] ? c->lay_out[4 * k + 2] : 0;
+  uint32_t copy[need > 0 ? need : 1];
+  for (int k = 0; k < c->nin; k++) {
+    const int64_t *lay = c->lay_in + 4 * k;
+    const char *row = sd_row(c->in[k], lay, i);
+    if (lay[1]) {
+      uint32_t *dst = copy + at; at += lay[2];
+      for (int64_t e = 0; e < lay[2]; e++) dst[e] = *(const uint32_t *)(row + e * lay[1]);
+      pi[k] = dst;
+    } else pi[k] = (void *)row;
+  }
+  int64_t first_out = at;
+  for (int k = 0; k < c->nout; k++) {
+    const int64_t *lay = c->lay_out + 4 * k;
+    if (lay[1]) { po[k] = copy + at; at += lay[2]; } else po[k] = sd_row(c->out[k], lay, i);
+  }
   c->fn(pi, po);
+  at = first_out;
+  for (int k = 0; k < c->nout; k++) {
+    const int64_t *lay = c->lay_out + 4 * k;
+    if (lay[1]) {
+      char *row = sd_row(c->out[k], lay, i);
+      for (int64_t e = 0; e < lay[2]; e++) *(uint32_t *)(row + e * lay[1]) = copy[at + e];
+      at += lay[2];
+    }
+  }
 }
 
 /* row i runs `masked` when mask[i] != 0 and `other` otherwise (mask 0: every row `other`); a null call skips */
@@ -55,8 +86,9 @@ void sd_batch(int n, const uint8_t *mask, const sd_call *other, const sd_call *m
   }
 }
 
-/* the lane step over blocks of w rows (envs.jaxpr_c_lanes: fn(nvalid, skip, in, in_stride, out, out_stride));
-   the rows with mask[i] are skipped by it and run `masked` instead (null: nothing) */
+/* the lane step over the tiles of w rows (envs.jaxpr_c_lanes: fn(nvalid, skip, in, element strides, out,
+   element strides); every argument tiled by w); the rows with mask[i] are skipped by it and run `masked` instead
+   (null: nothing) */
 typedef void (*sd_lane_fn)(int, const uint8_t *, void *const *, const int64_t *, void *const *, const int64_t *);
 void sd_batch_lanes(int n, int w, const uint8_t *mask, const sd_call *lanes, const sd_call *masked) {
   int nb = (n + w - 1) / w;
@@ -65,9 +97,10 @@ void sd_batch_lanes(int n, int w, const uint8_t *mask, const sd_call *lanes, con
     int64_t i0 = (int64_t)b * w;
     int nv = n - i0 < w ? (int)(n - i0) : w;
     void *pi[lanes->nin > 0 ? lanes->nin : 1], *po[lanes->nout > 0 ? lanes->nout : 1];
-    for (int k = 0; k < lanes->nin; k++) pi[k] = (char *)lanes->in[k] + i0 * lanes->in_stride[k];
-    for (int k = 0; k < lanes->nout; k++) po[k] = (char *)lanes->out[k] + i0 * lanes->out_stride[k];
-    ((sd_lane_fn)(void *)lanes->fn)(nv, mask ? mask + i0 : 0, pi, lanes->in_stride, po, lanes->out_stride);
+    int64_t ci[lanes->nin > 0 ? lanes->nin : 1], co[lanes->nout > 0 ? lanes->nout : 1];
+    for (int k = 0; k < lanes->nin; k++) { pi[k] = (char *)lanes->in[k] + b * lanes->lay_in[4 * k]; ci[k] = lanes->lay_in[4 * k + 1]; }
+    for (int k = 0; k < lanes->nout; k++) { po[k] = (char *)lanes->out[k] + b * lanes->lay_out[4 * k]; co[k] = lanes->lay_out[4 * k + 1]; }
+    ((sd_lane_fn)(void *)lanes->fn)(nv, mask ? mask + i0 : 0, pi, ci, po, co);
     if (mask && masked)
       for (int l = 0; l < nv; l++)
         if (mask[i0 + l]) sd_run(masked, i0 + l);
@@ -76,13 +109,13 @@ void sd_batch_lanes(int n, int w, const uint8_t *mask, const sd_call *lanes, con
 
 static inline float sd_clip(float x, float lo, float hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
-/* The vector env's outputs from the packed step rows (width w; the columns of envs.shell.step_columns: obs at 0,
+/* The vector env's outputs from the packed step rows (element k of row i at packed[(i / ptile) * prow + i % ptile + k * pel]: row-major or tiles; the columns of envs.shell.step_columns: obs at 0,
    reward, terminated, diverged, n_info info values from info_at, n_truth truth values from truth_at); the rows
    with needs[i] take their reset observation and true state, reward 0, no flags, t = 0. t counts the steps since
    reset (in/out); truncated = diverged or t >= limit (limit < 0: none). */
 #define SD_FINISH(NAME, T)                                                                                      \
-void NAME(int n, int w, int n_obs, int reward_at, int term_at, int div_at, int info_at, int n_info,             \
-          int truth_at, int n_truth, const T *packed, const T *reset_obs, const T *reset_truth,                 \
+void NAME(int n, int64_t prow, int64_t pel, int64_t ptile, int n_obs, int reward_at, int term_at, int div_at, int info_at,             \
+          int n_info, int truth_at, int n_truth, const T *packed, const T *reset_obs, const T *reset_truth,                 \
           const uint8_t *needs, int64_t *t, int64_t limit, const float *low, const float *high, float *obs,     \
           double *reward, uint8_t *term, uint8_t *trunc, uint8_t *div, double *values, double *truth) {         \
   _Pragma("omp parallel for schedule(static)")                                                               \
@@ -96,12 +129,12 @@ void NAME(int n, int w, int n_obs, int reward_at, int term_at, int div_at, int i
       for (int k = 0; k < n_info; k++) v[k] = 0.0;                                                              \
       for (int k = 0; k < n_truth; k++) s[k] = (double)rs[k];                                                   \
     } else {                                                                                                    \
-      const T *row = packed + (int64_t)i * w;                                                                   \
-      for (int k = 0; k < n_obs; k++) o[k] = sd_clip((float)row[k], low[k], high[k]);                           \
-      reward[i] = (double)row[reward_at]; term[i] = row[term_at] > 0.5; div[i] = row[div_at] > 0.5;             \
+      const T *row = packed + (i / ptile) * prow + i % ptile; /* element k at row[k * pel] */                                \
+      for (int k = 0; k < n_obs; k++) o[k] = sd_clip((float)row[k * pel], low[k], high[k]);                     \
+      reward[i] = (double)row[reward_at * pel]; term[i] = row[term_at * pel] > 0.5; div[i] = row[div_at * pel] > 0.5; \
       t[i] += 1;                                                                                                \
-      for (int k = 0; k < n_info; k++) v[k] = (double)row[info_at + k];                                         \
-      for (int k = 0; k < n_truth; k++) s[k] = (double)row[truth_at + k];                                       \
+      for (int k = 0; k < n_info; k++) v[k] = (double)row[(info_at + k) * pel];                                 \
+      for (int k = 0; k < n_truth; k++) s[k] = (double)row[(truth_at + k) * pel];                               \
     }                                                                                                           \
     trunc[i] = div[i] || (limit >= 0 && t[i] >= limit);                                                         \
   }                                                                                                             \
@@ -114,8 +147,8 @@ RUNNER_THREADED: bool | None = None  # whether the batch runner was built with O
 
 
 class _CCall(ctypes.Structure):
-    _fields_ = [("fn", ctypes.c_void_p), ("nin", ctypes.c_int), ("in_", ctypes.c_void_p), ("in_stride", ctypes.c_void_p),
-                ("nout", ctypes.c_int), ("out", ctypes.c_void_p), ("out_stride", ctypes.c_void_p)]
+    _fields_ = [("fn", ctypes.c_void_p), ("nin", ctypes.c_int), ("in_", ctypes.c_void_p), ("lay_in", ctypes.c_void_p),
+                ("nout", ctypes.c_int), ("out", ctypes.c_void_p), ("lay_out", ctypes.c_void_p)]
 
 
 def _runner() -> Any:
@@ -132,25 +165,83 @@ def _runner() -> Any:
         cdll.sd_batch_lanes.restype = None
         for name in ("sd_finish_float32", "sd_finish_float64"):
             fn = getattr(cdll, name)
-            fn.argtypes = [ctypes.c_int] * 10 + [ctypes.c_void_p] * 5 + [ctypes.c_int64] + [ctypes.c_void_p] * 9
+            fn.argtypes = ([ctypes.c_int] + [ctypes.c_int64] * 3 + [ctypes.c_int] * 8 + [ctypes.c_void_p] * 5
+                           + [ctypes.c_int64] + [ctypes.c_void_p] * 9)
             fn.restype = None
         _RUNNER_LIB = cdll
     return _RUNNER_LIB
 
 
+class Tiles:
+    """``n`` rows of ``shape`` stored as tiles of ``width`` rows, element-major inside a tile (``store``:
+    ``(tiles, prod(shape), width)``): one element of a tile's rows is one vector in memory, and a tile is one
+    contiguous block, so the lane step reads and writes whole vectors in order (a row-major batch needed an
+    8 x 8 transpose per 8 elements and a scalar store per lane for the others; a batch stored one column per
+    sub-env put every element of a row in the same cache set at N = 4096 and ran slower than the rows). The
+    rows past ``n`` in the last tile are padding: the lane step computes and writes them."""
+
+    def __init__(self, n: int, shape: tuple[int, ...], dtype: Any, width: int):
+        if np.dtype(dtype).itemsize != 4:
+            raise ValueError(f"tiles take 4-byte elements, got {np.dtype(dtype)}")
+        self.n, self.shape, self.width = int(n), tuple(shape), int(width)
+        self.store = np.zeros((-(-self.n // self.width), int(np.prod(shape, dtype=np.int64)), self.width), dtype)
+        self.dtype = self.store.dtype
+
+    def rows(self) -> np.ndarray:
+        """A copy of the rows, ``(n,) + shape``."""
+        flat = self.store.transpose(0, 2, 1).reshape(-1, self.store.shape[1])[: self.n]
+        return flat.reshape((self.n,) + self.shape)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        """Row ``i`` (a copy)."""
+        if not -self.n <= i < self.n:
+            raise IndexError(f"row {i} of {self.n}")
+        i %= self.n
+        return self.store[i // self.width, :, i % self.width].reshape(self.shape)
+
+    def set_rows(self, rows: Any) -> None:
+        """Every row from ``rows`` ``(n,) + shape``."""
+        flat = np.reshape(rows, (self.n, self.store.shape[1]))
+        whole, rest = divmod(self.n, self.width)
+        if whole:
+            self.store[:whole] = flat[: whole * self.width].reshape(whole, self.width, -1).transpose(0, 2, 1)
+        if rest:
+            self.store[whole, :, :rest] = flat[whole * self.width:].T
+
+    def layout(self) -> tuple[int, int, int, int]:
+        """(tile stride, element stride, elements per row, rows per tile) in bytes: ``sd_call``'s layout."""
+        return self.store.strides[0], self.store.strides[1], self.store.shape[1], self.width
+
+
+def _layout(a: np.ndarray | Tiles, shared: bool) -> tuple[int, int, int, int]:
+    """``sd_call``'s layout of a batch argument: (stride, element stride (0: contiguous row), elements per
+    row, rows per tile) in bytes."""
+    if isinstance(a, Tiles):
+        return a.layout()
+    if shared:
+        return 0, 0, int(a.size), 1
+    if not a.flags.c_contiguous:
+        raise ValueError(f"a row-major batch argument must be C-contiguous, got strides {a.strides}")
+    return a.strides[0], 0, int(np.prod(a.shape[1:], dtype=np.int64)), 1
+
+
+def _data(a: np.ndarray | Tiles) -> int:
+    return (a.store if isinstance(a, Tiles) else a).ctypes.data
+
+
 class _Call:
     """One prepared row function: compiled function (a :class:`NativeFunction` or a lane function's address),
-    argument arrays (rows per sub-env, or shared) and strides."""
+    argument arrays (rows per sub-env, row-major or :class:`Tiles`, or shared) and their layouts."""
 
-    def __init__(self, fn: NativeFunction | int, ins: list[np.ndarray], shared: list[bool], outs: list[np.ndarray]):
+    def __init__(self, fn: NativeFunction | int, ins: list[Any], shared: list[bool], outs: list[Any]):
         self.ins, self.outs = ins, outs  # kept alive: the C struct holds their addresses
-        self._in = (ctypes.c_void_p * len(ins))(*[a.ctypes.data for a in ins])
-        self._out = (ctypes.c_void_p * len(outs))(*[a.ctypes.data for a in outs])
-        self._in_stride = np.array([0 if sh else a.strides[0] for a, sh in zip(ins, shared)], np.int64)
-        self._out_stride = np.array([a.strides[0] for a in outs], np.int64)
+        self._in = (ctypes.c_void_p * len(ins))(*[_data(a) for a in ins])
+        self._out = (ctypes.c_void_p * len(outs))(*[_data(a) for a in outs])
+        self._lay_in = np.array([_layout(a, sh) for a, sh in zip(ins, shared)], np.int64).reshape(-1)
+        self._lay_out = np.array([_layout(a, False) for a in outs], np.int64).reshape(-1)
         address = fn if isinstance(fn, int) else fn.address
-        self.struct = _CCall(address, len(ins), ctypes.addressof(self._in), self._in_stride.ctypes.data,
-                             len(outs), ctypes.addressof(self._out), self._out_stride.ctypes.data)
+        self.struct = _CCall(address, len(ins), ctypes.addressof(self._in), self._lay_in.ctypes.data,
+                             len(outs), ctypes.addressof(self._out), self._lay_out.ctypes.data)
 
 
 LANE_WIDTH = 8  # sub-envs per lane call (256-bit float32 vectors)
@@ -217,22 +308,26 @@ class NativeBatch:
     def __init__(self, step_fn: NativeFunction, reset_fn: NativeFunction, num_envs: int, lanes: str = "off",
                  warn: bool = False):
         n = self.num_envs = int(num_envs)
-        rows = lambda specs: [np.zeros((n,) + tuple(s), d) for s, d in specs]  # noqa: E731
+        address, self.lanes = lane_function(step_fn, lanes, warn)
+        rows: Any
+        if address:  # the lane step reads and writes whole elements of 8 rows: the batch stored as tiles
+            rows = lambda specs: [Tiles(n, s, d, LANE_WIDTH) for s, d in specs]  # noqa: E731
+        else:
+            rows = lambda specs: [np.zeros((n,) + tuple(s), d) for s, d in specs]  # noqa: E731
         step_in, step_out = step_fn._in_specs, step_fn._out_specs
         reset_in, reset_out = reset_fn._in_specs, reset_fn._out_specs
         nstate = len(step_in) - 1  # key + packed state leaves; the action is last
         self._state = rows(step_in[:nstate])  # updated in place (the translated functions allow out[j] = in[j])
         self.actions = rows(step_in[nstate:])[0]
         self.packed = rows(step_out[nstate:])[0]
-        self.seed_keys = rows(reset_in[:1])[0]
+        self.seed_keys = np.zeros((n,) + tuple(reset_in[0][0]), reset_in[0][1])
         self.params = [np.zeros(tuple(s), d) for s, d in reset_in[1:]]
-        self.reset_obs, self.reset_truth = rows(reset_out[nstate:])
+        self.reset_obs, self.reset_truth = [np.zeros((n,) + tuple(s), d) for s, d in reset_out[nstate:]]
         shared = [False] + [True] * len(self.params)
         reset_outs = self._state + [self.reset_obs, self.reset_truth]
         self._step = _Call(step_fn, self._state + [self.actions], [False] * (nstate + 1), self._state + [self.packed])
         self._reset = _Call(reset_fn, [self._state[0]] + self.params, shared, reset_outs)  # from the carried key
         self._seed = _Call(reset_fn, [self.seed_keys] + self.params, shared, reset_outs)
-        address, self.lanes = lane_function(step_fn, lanes, warn)
         # the step call and its block width, chosen once: the lane step over blocks, or the scalar step per row
         self._stepper, self._step_width = self._step, 0
         if address:
@@ -242,7 +337,8 @@ class NativeBatch:
 
     @property
     def state_rows(self) -> list[np.ndarray]:
-        """The key (N, 2) and packed state leaves (N, ...) of every sub-env."""
+        """The key (N, 2) and packed state leaves (N, ...) of every sub-env (:class:`Tiles` when the lane step
+        runs: index a row or take ``rows()``)."""
         return self._state
 
     def set_params(self, leaves: list[Any]) -> None:
@@ -260,7 +356,10 @@ class NativeBatch:
 
     def step(self, actions: np.ndarray, needs_reset: np.ndarray) -> None:
         """Sub-envs with ``needs_reset`` reset (``reset_obs``/``reset_truth``), the others step (``packed``)."""
-        self.actions[...] = actions
+        if isinstance(self.actions, Tiles):
+            self.actions.set_rows(actions)
+        else:
+            self.actions[...] = actions
         mask = np.ascontiguousarray(needs_reset, dtype=bool)
         _run(self.num_envs, mask if mask.any() else None, self._stepper, self._reset, self._step_width)
 
@@ -320,8 +419,10 @@ class NativeVectorEngine:
         reward, values, truth = np.empty(n), np.empty((n, c.n_info)), np.empty((n, n_truth))
         terminated, truncated, diverged = np.empty(n, bool), np.empty(n, bool), np.empty(n, bool)
         arrays = (batch.packed, batch.reset_obs, batch.reset_truth)
-        self._finish(n, batch.packed.shape[1], c.n_obs, c.reward, c.terminated, c.diverged, c.info, c.n_info, c.truth,
-                     n_truth, *[a.ctypes.data for a in arrays], needs.ctypes.data if needs.any() else None,
+        stride, col, _, tile = _layout(batch.packed, False)
+        size = batch.packed.dtype.itemsize
+        self._finish(n, stride // size, max(col, size) // size, tile, c.n_obs, c.reward, c.terminated, c.diverged, c.info, c.n_info, c.truth,
+                     n_truth, *[_data(a) for a in arrays], needs.ctypes.data if needs.any() else None,
                      t.ctypes.data, -1 if limit is None else int(limit), self.low.ctypes.data, self.high.ctypes.data,
                      *[a.ctypes.data for a in (obs, reward, terminated, truncated, diverged, values, truth)])
         mask = np.ones(n, dtype=bool)

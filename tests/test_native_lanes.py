@@ -58,11 +58,20 @@ def _rows(n: int):
             rng.integers(0, 2**32, (n, 2), dtype=np.uint64).astype(np.uint32)]
 
 
+def _tiles(rows: np.ndarray) -> native_vector.Tiles:
+    t = native_vector.Tiles(len(rows), rows.shape[1:], rows.dtype, native_vector.LANE_WIDTH)
+    t.set_rows(rows)
+    return t
+
+
 def _run_lanes(address: int, ins, out_specs, n, mask=None, fill=0):
-    outs = [np.full((n,) + tuple(s), fill, d) for s, d in out_specs]
-    call = native_vector._Call(address, ins, [False] * len(ins), outs)
+    """The lane function over ``n`` rows: inputs and outputs as tiles of 8 rows (bool as int32 0/1 elements:
+    a 4-byte lane in memory), the outputs returned as rows."""
+    as4 = lambda a: a.astype(np.int32) if a.dtype == np.bool_ else a  # noqa: E731
+    outs = [_tiles(np.full((n,) + tuple(s), fill, d if d != np.bool_ else np.int32)) for s, d in out_specs]
+    call = native_vector._Call(address, [_tiles(as4(a)) for a in ins], [False] * len(ins), outs)
     native_vector._run(n, mask, call, None, native_vector.LANE_WIDTH)
-    return outs
+    return [t.rows().astype(d) for t, (s, d) in zip(outs, out_specs)]
 
 
 def _float32(fn, *example):
@@ -127,20 +136,20 @@ def test_skipped_rows_are_untouched_and_outputs_may_be_their_own_inputs():
     n = 11
     rng = np.random.default_rng(1)
     state, act = rng.normal(size=(n, 4)).astype(np.float32), rng.normal(size=n).astype(np.float32)
-    before = state.copy()
-    extra = np.full(n, -7.0, np.float32)
+    tiles, extra = _tiles(state), _tiles(np.full(n, -7.0, np.float32))
     mask = np.zeros(n, bool)
     mask[[2, 9]] = True
-    call = native_vector._Call(address, [state, act], [False, False], [state, extra])  # in place
+    call = native_vector._Call(address, [tiles, _tiles(act)], [False, False], [tiles, extra])  # in place
     native_vector._run(n, mask, call, None, native_vector.LANE_WIDTH)
+    got, got_extra = tiles.rows(), extra.rows()
     for r in range(n):
         if mask[r]:
-            np.testing.assert_array_equal(state[r], before[r])
-            assert extra[r] == -7.0
+            np.testing.assert_array_equal(got[r], state[r])
+            assert got_extra[r] == -7.0
         else:
-            s_ref, e_ref = nf(before[r], act[r])
-            np.testing.assert_array_equal(state[r], s_ref)
-            assert extra[r] == e_ref
+            s_ref, e_ref = nf(state[r], act[r])
+            np.testing.assert_array_equal(got[r], s_ref)
+            assert got_extra[r] == e_ref
 
 
 def test_lane_code_refuses_dtypes_without_lanes():
