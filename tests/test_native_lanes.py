@@ -152,6 +152,52 @@ def test_skipped_rows_are_untouched_and_outputs_may_be_their_own_inputs():
             assert got_extra[r] == e_ref
 
 
+def test_tiles_hold_rows_element_major_inside_each_tile():
+    """Tiles of 8 rows: element k of rows 8b..8b+7 is one contiguous vector (store[b, k, :]); rows round-trip,
+    the last tile's padding is not a row, and only 4-byte dtypes are taken."""
+    rows = np.arange(11 * 3, dtype=np.float32).reshape(11, 3)
+    t = native_vector.Tiles(11, (3,), np.float32, 8)
+    t.set_rows(rows)
+    assert t.store.shape == (2, 3, 8)
+    np.testing.assert_array_equal(t.store[1, 2, :3], rows[8:, 2])
+    np.testing.assert_array_equal(t.store[0, :, 5], rows[5])
+    np.testing.assert_array_equal(t.rows(), rows)
+    np.testing.assert_array_equal(t[9], rows[9])
+    np.testing.assert_array_equal(t[-1], rows[10])
+    with pytest.raises(IndexError, match="row 11 of 11"):
+        t[11]
+    with pytest.raises(ValueError, match="float64"):
+        native_vector.Tiles(4, (2,), np.float64, 8)
+
+
+def test_scalar_calls_read_and_write_tiled_rows_through_a_copy():
+    """The resets of a tiled batch: the scalar function runs row by row on a gathered copy of each row, its
+    outputs scattered back, in place, next to row-major and shared arguments."""
+
+    def reset(s, shared):
+        return s * 2.0 + shared[1], jnp.sum(s) + shared[0]
+
+    example = (jax.ShapeDtypeStruct((5,), jnp.float32), jax.ShapeDtypeStruct((2,), jnp.float32))
+    nf = _float32(reset, *example)
+    n = 13
+    state = np.random.default_rng(2).normal(size=(n, 5)).astype(np.float32)
+    shared, total = np.array([0.5, -1.0], np.float32), np.zeros(n, np.float32)
+    tiles = _tiles(state)
+    mask = np.zeros(n, bool)
+    mask[[0, 7, 8, 12]] = True
+    call = native_vector._Call(nf, [tiles, shared], [False, True], [tiles, total])
+    native_vector._run(n, mask, None, call)
+    got = tiles.rows()
+    for r in range(n):
+        if mask[r]:
+            s_ref, t_ref = nf(state[r], shared)
+            np.testing.assert_array_equal(got[r], s_ref)
+            assert total[r] == t_ref
+        else:
+            np.testing.assert_array_equal(got[r], state[r])
+            assert total[r] == 0.0
+
+
 def test_lane_code_refuses_dtypes_without_lanes():
     closed = jax.make_jaxpr(lambda x: x * 2.0)(jax.ShapeDtypeStruct((3,), jnp.float64))
     with pytest.raises(UnsupportedPrimitive, match="float64"):
