@@ -2,19 +2,29 @@
 the C output pass, and the Python around them.
 
 Run: ``python -m sixdof.benchmarks.native_vector [--ids QuadHover-v0,AUVDepth-v0] [--sizes 1024,4096]
-[--steps 200] [--lanes vector,exact,off]``. ``--lanes`` lists the ``native_lanes`` modes to run side by side
+[--steps 200] [--lanes vector,exact,off] [--malloc]``. ``--lanes`` lists the ``native_lanes`` modes to run side by side
 (default ``vector,off``: the SIMD lane step against one sub-env per call); the "lanes" column says the mode
 each env runs in (a mode that cannot be built falls back, :func:`sixdof.envs.native_vector.lane_function`). Each env takes pre-drawn random actions in [-1, 1] (as ``benchmarks/envs.py``; the episodes that
 end are reset by the autoreset), and every ``env.step`` is timed together with the two C calls inside it
 (:mod:`sixdof.envs.native_vector`: ``_run`` and the engine's ``sd_finish`` pass, wrapped here with timers);
-the table gives the medians over the steps, in ms, and the steps/s of the whole step. The envs are timed in
+the table gives the medians over the steps, in ms, the steps/s of the median step and those of the mean step
+(the throughput, with the occasional slow step: page faults come in bursts). The envs are timed in
 interleaved rounds of 20 steps, so a drift of the machine's speed moves all rows alike.
+
+``--malloc`` runs each id alone in fresh processes (as a user's training process holds one vector env) with the
+allocator tuning of :func:`sixdof.envs.native_vector.tune_malloc` on (the default) and off
+(``SIXDOF_MALLOC_TUNING=off``), in alternating order, two processes each, and gives each row's median env.step
+and steps/s (of the median and of the mean step) over its processes (the tuning is per process, so it cannot be interleaved within one).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import sys
 import time
 from typing import Any, cast
 
@@ -74,8 +84,34 @@ def split_rows(ids: list[str], sizes: list[int], steps: int, lanes: tuple[str, .
         python = statistics.median(s - c - o for s, c, o in zip(rec["step"], rec["c"], rec["out"]))
         rows.append([env_id, str(n), cast(Any, venv.unwrapped).native_lanes, f"{med['step'] * 1e3:.3f}",
                      f"{med['c'] * 1e3:.3f}", f"{med['out'] * 1e3:.3f}",
-                     f"{python * 1e3:.3f}", f"{statistics.mean(rec['resets']):.1f}", fmt_rate(n / med["step"])])
+                     f"{python * 1e3:.3f}", f"{statistics.mean(rec['resets']):.1f}", fmt_rate(n / med["step"]),
+                     fmt_rate(n / statistics.mean(rec["step"]))])
         venv.close()
+    return rows
+
+
+HEADER = ["env id", "N", "lanes", "env.step", "C step + reset rows", "C output pass", "Python", "resets per step",
+          "steps/s", "steps/s, mean"]
+
+
+def malloc_rows(ids: list[str], argv: list[str], processes: int = 2) -> list[list[str]]:
+    """The table of ``argv`` for each id alone in fresh processes, with the malloc tuning on and off (see the
+    module doc)."""
+    rows = []
+    for env_id in ids:
+        runs: dict[str, list[list[list[str]]]] = {"on": [], "off": []}
+        for _ in range(processes):
+            for setting in ("off", "on"):
+                env = dict(os.environ, **{native_vector.MALLOC_TUNING_ENV: setting})
+                out = subprocess.run([sys.executable, "-m", "sixdof.benchmarks.native_vector", "--ids", env_id, *argv,
+                                      "--json"], env=env, capture_output=True, text=True, check=True).stdout
+                runs[setting].append(json.loads(out.strip().splitlines()[-1]))
+        for setting in ("on", "off"):
+            for k, row in enumerate(runs[setting][0]):
+                step_ms = statistics.median(float(r[k][3]) for r in runs[setting])
+                mean_rate = statistics.median(float(r[k][-1].replace(",", "")) for r in runs[setting])
+                rows.append([*row[:3], setting, f"{step_ms:.3f}", fmt_rate(int(row[1]) / (step_ms * 1e-3)),
+                             fmt_rate(mean_rate)])
     return rows
 
 
@@ -85,17 +121,27 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--sizes", default="1024,4096")
     ap.add_argument("--steps", type=int, default=200, help="timed steps per env (default 200)")
     ap.add_argument("--lanes", default="vector,off", help="native_lanes modes to compare (default vector,off)")
+    ap.add_argument("--malloc", action="store_true", help="with and without the allocator tuning, in fresh processes")
+    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # rows as JSON (--malloc's processes)
     args = ap.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(",")]
     lanes = tuple(args.lanes.split(","))
     bad = [m for m in lanes if m not in native_vector.LANE_MODES]
     if bad:
         ap.error(f"--lanes: unknown mode {bad[0]!r} (choose from {', '.join(native_vector.LANE_MODES)})")
+    if args.malloc:
+        rows = malloc_rows(args.ids.split(","), ["--sizes", args.sizes, "--steps", str(args.steps), "--lanes", args.lanes])
+        print(f"# make_vec(id, N, backend='native') step with the malloc tuning on / off, medians over {args.steps} "
+              "steps of random actions, median of 2 processes each [ms]")
+        print_table(["env id", "N", "lanes", "malloc tuning", "env.step", "steps/s", "steps/s, mean"], rows)
+        return
     rows = split_rows(args.ids.split(","), sizes, args.steps, lanes)
+    if args.json:
+        print(json.dumps(rows))
+        return
     print(f"# make_vec(id, N, backend='native') step, medians over {args.steps} steps of random actions [ms]; "
-          f"C batch runner threaded: {native_vector.RUNNER_THREADED}")
-    print_table(["env id", "N", "lanes", "env.step", "C step + reset rows", "C output pass", "Python", "resets per step",
-                 "steps/s"], rows)
+          f"C batch runner threaded: {native_vector.RUNNER_THREADED}; malloc tuning: {native_vector.tune_malloc()}")
+    print_table(HEADER, rows)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ env reset with ``seed + i`` (then ``reset()`` at each episode end) bit for bit (
 from __future__ import annotations
 
 import ctypes
+import os
 from typing import Any
 
 import gymnasium as gym
@@ -364,6 +365,31 @@ class NativeBatch:
         _run(self.num_envs, mask if mask.any() else None, self._stepper, self._reset, self._step_width)
 
 
+MALLOC_TUNING_ENV = "SIXDOF_MALLOC_TUNING"  # "off": leave the C library's allocator as it is
+_malloc_tuned: bool | None = None  # whether tune_malloc() changed the allocator (None: not tried yet)
+
+
+def tune_malloc() -> bool:
+    """Keep the memory of freed step outputs in the process (glibc: ``M_MMAP_THRESHOLD`` 32 MiB,
+    ``M_TRIM_THRESHOLD`` 64 MiB), once per process; returns whether it did.
+
+    Every vector step returns fresh arrays (observations, rewards, info values, the true state: about 1.3 MB at
+    N = 4096). With glibc's defaults they come from fresh pages (mmap, or a heap trimmed after each step), and
+    the page faults, taken by the threads of the output pass at once, cost more than the physics: QuadHover-v0 at
+    N = 4096 ran 2-3x faster with these two settings (``benchmarks/native_vector.py --malloc``). Skipped when
+    ``$SIXDOF_MALLOC_TUNING`` is "off", when any ``MALLOC_*`` variable is set (the user's own tuning), and where
+    the C library has no ``mallopt`` (not glibc)."""
+    global _malloc_tuned
+    if _malloc_tuned is None:
+        _malloc_tuned = False
+        if os.environ.get(MALLOC_TUNING_ENV, "on") != "off" and not any(k.startswith("MALLOC_") for k in os.environ):
+            mallopt = getattr(ctypes.CDLL(None), "mallopt", None)
+            if mallopt is not None:
+                mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+                _malloc_tuned = bool(mallopt(-3, 32 << 20)) and bool(mallopt(-1, 64 << 20))  # M_MMAP_, M_TRIM_THRESHOLD
+    return _malloc_tuned
+
+
 class NativeVectorEngine:
     """What a ``backend="native"`` :class:`~sixdof.envs.vector_shell.SixDofVectorEnv` runs: reset, step (with the
     autoreset), and the rows' shell state, on a :class:`NativeBatch` built from the compiled functions of
@@ -384,6 +410,7 @@ class NativeVectorEngine:
         self.t: np.ndarray | None = None  # steps since reset per sub-env (set by reset)
         self.needs = np.zeros(self.num_envs, bool)
         self._finish = getattr(_runner(), f"sd_finish_{self.batch.packed.dtype.name}")
+        tune_malloc()
 
     def set_params(self, params: Any) -> None:
         """The parameters every sub-env runs on (a params pytree of the task)."""

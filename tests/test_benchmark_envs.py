@@ -65,3 +65,49 @@ def test_native_vector_split_times_the_c_calls_inside_the_step(capsys):
     with pytest.raises(SystemExit) as exc:
         bench.main(["--lanes", "fast"])
     assert exc.value.code == 2 and "unknown mode 'fast'" in capsys.readouterr().err
+
+
+def test_native_vector_malloc_table_takes_the_median_of_its_processes(monkeypatch):
+    """``--malloc``: each id alone in fresh processes, tuning off and on alternately; each row is the median
+    over its processes (the processes stubbed here with fixed rows)."""
+    import json
+    import subprocess
+
+    from sixdof.benchmarks import native_vector as bench
+
+    calls = []
+
+    def fake_run(cmd, env, **kw):
+        setting = env["SIXDOF_MALLOC_TUNING"]
+        calls.append((cmd[cmd.index("--ids") + 1], setting))
+        step = {"off": [2.0, 4.0], "on": [1.0, 4.0]}[setting][sum(c[1] == setting for c in calls) - 1]
+        row = ["QuadHover-v0", "1000", "vector", str(step), "0", "0", "0", "1.0", "x", f"{1000 / step * 1e3:,.0f}"]
+        return subprocess.CompletedProcess(cmd, 0, stdout="noise\n" + json.dumps([row]) + "\n")
+
+    monkeypatch.setattr(bench.subprocess, "run", fake_run)
+    rows = bench.malloc_rows(["QuadHover-v0"], ["--sizes", "1000"], processes=2)
+    assert calls == [("QuadHover-v0", "off"), ("QuadHover-v0", "on")] * 2
+    assert [r[3] for r in rows] == ["on", "off"]
+    assert rows[0][4] == "2.500" and rows[0][5] == "400,000"  # the median of 1 and 4 ms
+    assert rows[0][6] == "625,000"  # the median of the processes' mean-step rates, 1,000,000 and 250,000
+    assert rows[1][4] == "3.000" and rows[1][5] == "333,333" and rows[1][6] == "375,000"
+
+
+def test_malloc_tuning_is_on_by_default_and_can_be_turned_off():
+    """glibc: the native vector env keeps freed step outputs in the heap, unless $SIXDOF_MALLOC_TUNING=off or
+    the user set a MALLOC_* variable."""
+    import os
+    import subprocess
+    import sys
+
+    code = "from sixdof.envs.native_vector import tune_malloc; print(tune_malloc(), tune_malloc())"
+    base = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+
+    def run(**extra):
+        return subprocess.run([sys.executable, "-c", code], env=dict(base, **extra), capture_output=True, text=True,
+                              check=True).stdout.split()
+
+    glibc = hasattr(__import__("ctypes").CDLL(None), "mallopt")
+    assert run() == ([str(glibc)] * 2)
+    assert run(SIXDOF_MALLOC_TUNING="off") == ["False", "False"]
+    assert run(MALLOC_ARENA_MAX="2") == ["False", "False"]
