@@ -136,9 +136,12 @@ static inline void sd_st_vb(char *p, vb v, int any, vi keep) {{ sd_st_vi(p, sd_v
 _LOADED_REF = re.compile(r"\bld(\d+)_(\d+)\b")
 
 
-def translate_lanes(closed_jaxpr: Any, width: int, name: str = "sixdof_lanes", vector_libm: bool = False) -> str:
+def translate_lanes(closed_jaxpr: Any, width: int, name: str = "sixdof_lanes", vector_libm: bool = False,
+                    shared: tuple[bool, ...] = ()) -> str:
     """C++ source of the lane function (see the module docstring) computing ``closed_jaxpr`` for ``width`` rows
-    per call. Raises :class:`UnsupportedPrimitive` for a dtype or primitive lane code lacks."""
+    per call. Inputs flagged in ``shared`` are one contiguous array for all lanes (element ``k`` at
+    ``in[i] + k * itemsize``, broadcast to every lane; their stride is not read). Raises
+    :class:`UnsupportedPrimitive` for a dtype or primitive lane code lacks."""
     jaxpr = closed_jaxpr.jaxpr
     tr = _Translator(lanes=width)
     in_specs = [(tuple(v.aval.shape), _dt(v.aval)) for v in jaxpr.invars]
@@ -168,8 +171,14 @@ def translate_lanes(closed_jaxpr: Any, width: int, name: str = "sixdof_lanes", v
         pointers.append(f"  const char *ip{i} = (const char *)in[{i}]; const int64_t is{i} = in_stride[{i}];")
     for j in range(len(outs)):
         pointers.append(f"  char *op{j} = (char *)out[{j}]; const int64_t os{j} = out_stride[{j}];")
-    loads = [f"  const {tr.ctype(in_specs[i][1])} ld{i}_{k} = sd_ld_{tr.ctype(in_specs[i][1])}(ip{i} + {k} * is{i});"
-             for i, k in used]
+    loads = []
+    for i, k in used:
+        vt, t = tr.ctype(in_specs[i][1]), C_TYPES[in_specs[i][1]]
+        if i < len(shared) and shared[i]:  # one value for every lane
+            cast = "(int32_t)" if vt == "vb" else ""
+            loads.append(f"  const {vt} ld{i}_{k} = sd_{vt}({cast}((const {t} *)ip{i})[{k}]);")
+        else:
+            loads.append(f"  const {vt} ld{i}_{k} = sd_ld_{vt}(ip{i} + {k} * is{i});")
     head = (f'extern "C" void {name}(int nvalid, const uint8_t *skip, void *const *in, const int64_t *in_stride, '
             f"void *const *out, const int64_t *out_stride) {{")
     # GCC inserts vzeroupper only from -O2 on; without it the scalar SSE code run after the lanes (the resets)

@@ -40,7 +40,8 @@ typedef void (*sd_fn)(void **, void **);
    row-major batch (stride 0: shared by all rows); tile W: tiles of W rows, element-major inside a tile (4-byte
    elements, col = 4 W), which a scalar call reads through a contiguous copy of the row's n elements (outputs:
    written back after the call). */
-typedef struct { sd_fn fn; int nin; void **in; const int64_t *lay_in; int nout; void **out; const int64_t *lay_out; } sd_call;
+typedef struct { sd_fn fn; int nin; void **in; const int64_t *lay_in; int nout; void **out; const int64_t *lay_out; }
+  sd_call;
 
 static inline char *sd_row(void *base, const int64_t *lay, int64_t i) {
   return (char *)base + (i / lay[3]) * lay[0] + (i % lay[3]) * 4;
@@ -89,56 +90,76 @@ void sd_batch(int n, const uint8_t *mask, const sd_call *other, const sd_call *m
 
 /* the lane step over the tiles of w rows (envs.jaxpr_c_lanes: fn(nvalid, skip, in, element strides, out,
    element strides); every argument tiled by w); the rows with mask[i] are skipped by it and run `masked` instead
-   (null: nothing) */
+   (null: nothing): row by row, or with masked_lanes as a lane function too, once per tile that has such rows,
+   skipping the others (its shared arguments: stride 0) */
 typedef void (*sd_lane_fn)(int, const uint8_t *, void *const *, const int64_t *, void *const *, const int64_t *);
-void sd_batch_lanes(int n, int w, const uint8_t *mask, const sd_call *lanes, const sd_call *masked) {
+static void sd_lanes(const sd_call *c, int64_t b, int nv, const uint8_t *skip) {
+  void *pi[c->nin > 0 ? c->nin : 1], *po[c->nout > 0 ? c->nout : 1];
+  int64_t ci[c->nin > 0 ? c->nin : 1], co[c->nout > 0 ? c->nout : 1];
+  for (int k = 0; k < c->nin; k++) { pi[k] = (char *)c->in[k] + b * c->lay_in[4 * k]; ci[k] = c->lay_in[4 * k + 1]; }
+  for (int k = 0; k < c->nout; k++) {
+    po[k] = (char *)c->out[k] + b * c->lay_out[4 * k];
+    co[k] = c->lay_out[4 * k + 1];
+  }
+  ((sd_lane_fn)(void *)c->fn)(nv, skip, pi, ci, po, co);
+}
+
+void sd_batch_lanes(int n, int w, const uint8_t *mask, const sd_call *lanes, const sd_call *masked, int masked_lanes) {
   int nb = (n + w - 1) / w;
   #pragma omp parallel for schedule(static)
   for (int b = 0; b < nb; b++) {
     int64_t i0 = (int64_t)b * w;
     int nv = n - i0 < w ? (int)(n - i0) : w;
-    void *pi[lanes->nin > 0 ? lanes->nin : 1], *po[lanes->nout > 0 ? lanes->nout : 1];
-    int64_t ci[lanes->nin > 0 ? lanes->nin : 1], co[lanes->nout > 0 ? lanes->nout : 1];
-    for (int k = 0; k < lanes->nin; k++) { pi[k] = (char *)lanes->in[k] + b * lanes->lay_in[4 * k]; ci[k] = lanes->lay_in[4 * k + 1]; }
-    for (int k = 0; k < lanes->nout; k++) { po[k] = (char *)lanes->out[k] + b * lanes->lay_out[4 * k]; co[k] = lanes->lay_out[4 * k + 1]; }
-    ((sd_lane_fn)(void *)lanes->fn)(nv, mask ? mask + i0 : 0, pi, ci, po, co);
-    if (mask && masked)
-      for (int l = 0; l < nv; l++)
-        if (mask[i0 + l]) sd_run(masked, i0 + l);
+    sd_lanes(lanes, b, nv, mask ? mask + i0 : 0);
+    if (mask && masked) {
+      if (masked_lanes) {
+        uint8_t keep[w];
+        int any = 0;
+        for (int l = 0; l < w; l++) { keep[l] = !(l < nv && mask[i0 + l]); any |= !keep[l]; }
+        if (any) sd_lanes(masked, b, nv, keep);
+      } else {
+        for (int l = 0; l < nv; l++)
+          if (mask[i0 + l]) sd_run(masked, i0 + l);
+      }
+    }
   }
 }
 
 static inline float sd_clip(float x, float lo, float hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
-/* The vector env's outputs from the packed step rows (element k of row i at packed[(i / ptile) * prow + i % ptile + k * pel]: row-major or tiles; the columns of envs.shell.step_columns: obs at 0,
-   reward, terminated, diverged, n_info info values from info_at, n_truth truth values from truth_at); the rows
+/* The vector env's outputs from the packed step rows (element k of row i at packed[(i / ptile) * prow + i % ptile +
+   k * pel]: row-major or tiles; reset_obs and reset_truth alike with o* and t*; the columns of envs.shell.step_columns: obs at 0, reward, terminated, diverged, n_info info values from info_at, n_truth truth values from truth_at); the rows
    with needs[i] take their reset observation and true state, reward 0, no flags, t = 0. t counts the steps since
    reset (in/out); truncated = diverged or t >= limit (limit < 0: none). */
-#define SD_FINISH(NAME, T)                                                                                      \
-void NAME(int n, int64_t prow, int64_t pel, int64_t ptile, int n_obs, int reward_at, int term_at, int div_at, int info_at,             \
-          int n_info, int truth_at, int n_truth, const T *packed, const T *reset_obs, const T *reset_truth,                 \
-          const uint8_t *needs, int64_t *t, int64_t limit, const float *low, const float *high, float *obs,     \
-          double *reward, uint8_t *term, uint8_t *trunc, uint8_t *div, double *values, double *truth) {         \
-  _Pragma("omp parallel for schedule(static)")                                                               \
-  for (int i = 0; i < n; i++) {                                                                                 \
-    float *o = obs + (int64_t)i * n_obs;                                                                        \
-    double *v = values + (int64_t)i * n_info, *s = truth + (int64_t)i * n_truth;                                \
-    if (needs && needs[i]) {                                                                                    \
-      const T *ro = reset_obs + (int64_t)i * n_obs, *rs = reset_truth + (int64_t)i * n_truth;                   \
-      for (int k = 0; k < n_obs; k++) o[k] = sd_clip((float)ro[k], low[k], high[k]);                            \
-      reward[i] = 0.0; term[i] = 0; div[i] = 0; t[i] = 0;                                                       \
-      for (int k = 0; k < n_info; k++) v[k] = 0.0;                                                              \
-      for (int k = 0; k < n_truth; k++) s[k] = (double)rs[k];                                                   \
-    } else {                                                                                                    \
-      const T *row = packed + (i / ptile) * prow + i % ptile; /* element k at row[k * pel] */                                \
-      for (int k = 0; k < n_obs; k++) o[k] = sd_clip((float)row[k * pel], low[k], high[k]);                     \
-      reward[i] = (double)row[reward_at * pel]; term[i] = row[term_at * pel] > 0.5; div[i] = row[div_at * pel] > 0.5; \
-      t[i] += 1;                                                                                                \
-      for (int k = 0; k < n_info; k++) v[k] = (double)row[(info_at + k) * pel];                                 \
-      for (int k = 0; k < n_truth; k++) s[k] = (double)row[(truth_at + k) * pel];                               \
-    }                                                                                                           \
-    trunc[i] = div[i] || (limit >= 0 && t[i] >= limit);                                                         \
-  }                                                                                                             \
+#define SD_FINISH(NAME, T)                                                                                       \
+void NAME(int n, int64_t prow, int64_t pel, int64_t ptile, int n_obs, int reward_at, int term_at, int div_at,    \
+          int info_at, int n_info, int truth_at, int n_truth, const T *packed, const T *reset_obs,               \
+          const T *reset_truth, int64_t orow, int64_t oel, int64_t otile, int64_t trow, int64_t tel,             \
+          int64_t ttile,                                                                                         \
+          const uint8_t *needs, int64_t *t, int64_t limit, const float *low, const float *high, float *obs,      \
+          double *reward, uint8_t *term, uint8_t *trunc, uint8_t *div, double *values, double *truth) {          \
+  _Pragma("omp parallel for schedule(static)")                                                                   \
+  for (int i = 0; i < n; i++) {                                                                                  \
+    float *o = obs + (int64_t)i * n_obs;                                                                         \
+    double *v = values + (int64_t)i * n_info, *s = truth + (int64_t)i * n_truth;                                 \
+    if (needs && needs[i]) {                                                                                     \
+      const T *ro = reset_obs + (i / otile) * orow + i % otile;                                                  \
+      const T *rs = reset_truth + (i / ttile) * trow + i % ttile;                                                \
+      for (int k = 0; k < n_obs; k++) o[k] = sd_clip((float)ro[k * oel], low[k], high[k]);                       \
+      reward[i] = 0.0; term[i] = 0; div[i] = 0; t[i] = 0;                                                        \
+      for (int k = 0; k < n_info; k++) v[k] = 0.0;                                                               \
+      for (int k = 0; k < n_truth; k++) s[k] = (double)rs[k * tel];                                              \
+    } else {                                                                                                     \
+      const T *row = packed + (i / ptile) * prow + i % ptile; /* element k at row[k * pel] */                    \
+      for (int k = 0; k < n_obs; k++) o[k] = sd_clip((float)row[k * pel], low[k], high[k]);                      \
+      reward[i] = (double)row[reward_at * pel];                                                                  \
+      term[i] = row[term_at * pel] > 0.5; div[i] = row[div_at * pel] > 0.5;                                      \
+      t[i] += 1;                                                                                                 \
+      for (int k = 0; k < n_info; k++) v[k] = (double)row[(info_at + k) * pel];                                  \
+      for (int k = 0; k < n_truth; k++) s[k] = (double)row[(truth_at + k) * pel];                                \
+    }                                                                                                            \
+    trunc[i] = div[i] || (limit >= 0 && t[i] >= limit);                                                          \
+  }                                                                                                              \
 }
 SD_FINISH(sd_finish_float32, float)
 SD_FINISH(sd_finish_float64, double)
@@ -162,12 +183,12 @@ def _runner() -> Any:
         cdll = ctypes.CDLL(lib)
         cdll.sd_batch.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
         cdll.sd_batch.restype = None
-        cdll.sd_batch_lanes.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        cdll.sd_batch_lanes.argtypes = [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 3 + [ctypes.c_int]
         cdll.sd_batch_lanes.restype = None
         for name in ("sd_finish_float32", "sd_finish_float64"):
             fn = getattr(cdll, name)
-            fn.argtypes = ([ctypes.c_int] + [ctypes.c_int64] * 3 + [ctypes.c_int] * 8 + [ctypes.c_void_p] * 5
-                           + [ctypes.c_int64] + [ctypes.c_void_p] * 9)
+            fn.argtypes = ([ctypes.c_int] + [ctypes.c_int64] * 3 + [ctypes.c_int] * 8 + [ctypes.c_void_p] * 3
+                           + [ctypes.c_int64] * 6 + [ctypes.c_void_p] * 2 + [ctypes.c_int64] + [ctypes.c_void_p] * 9)
             fn.restype = None
         _RUNNER_LIB = cdll
     return _RUNNER_LIB
@@ -230,6 +251,17 @@ def _data(a: np.ndarray | Tiles) -> int:
     return (a.store if isinstance(a, Tiles) else a).ctypes.data
 
 
+def _elements(a: np.ndarray | Tiles) -> tuple[int, int, int]:
+    """(row or tile stride, element stride, rows per tile) of a batch argument in elements (``sd_finish``)."""
+    stride, col, _, tile = _layout(a, False)
+    size = a.dtype.itemsize
+    return stride // size, max(col, size) // size, tile
+
+
+def _rows(a: np.ndarray | Tiles) -> np.ndarray:
+    return a.rows() if isinstance(a, Tiles) else a
+
+
 class _Call:
     """One prepared row function: compiled function (a :class:`NativeFunction` or a lane function's address),
     argument arrays (rows per sub-env, row-major or :class:`Tiles`, or shared) and their layouts."""
@@ -248,7 +280,7 @@ class _Call:
 LANE_WIDTH = 8  # sub-envs per lane call (256-bit float32 vectors)
 LANE_MODES = ("vector", "exact", "off")
 _LANE_FLAGS = ("-march=native",)  # -O1 (CFLAGS): -O2 ran 1.04x faster and built 7x slower (AUV: 27 s)
-_LANE_LIBS: dict[tuple[int, str], Any] = {}  # (id of the step's jaxpr, mode) -> loaded lane function
+_LANE_LIBS: dict[tuple[Any, ...], Any] = {}  # (id of the jaxpr, mode, shared) -> loaded lane function
 
 
 def check_lane_mode(mode: str) -> None:
@@ -257,24 +289,26 @@ def check_lane_mode(mode: str) -> None:
         raise ValueError(f"native_lanes must be one of {', '.join(map(repr, LANE_MODES))}, got {mode!r}")
 
 
-def lane_function(step_fn: NativeFunction, mode: str, warn: bool = False) -> tuple[int, str]:
-    """The address of ``step_fn`` as lane code (:mod:`sixdof.envs.jaxpr_c_lanes`) and the mode it was built in.
+def lane_function(step_fn: NativeFunction, mode: str, warn: bool = False, shared: tuple[bool, ...] = (),
+                  fall_back: bool = True) -> tuple[int, str]:
+    """The address of ``step_fn`` as lane code (:mod:`sixdof.envs.jaxpr_c_lanes`; ``shared``: its inputs that
+    are one array for all sub-envs) and the mode it was built in.
 
     ``mode`` "vector": SIMD over :data:`LANE_WIDTH` sub-envs with glibc's vector math (libmvec, AVX2), each
     sub-env equal to the scalar step to float rounding; "exact": SIMD with the C library's scalar functions lane
     by lane, bit-equal to the scalar step; where one cannot be built (no C++ compiler, no AVX2 or libmvec, a
-    dtype without lanes such as float64) the next is tried (``warn``: with a warning naming why); "off" (or
-    nothing builds): address 0, the scalar step.
+    dtype without lanes such as float64) the next is tried (``warn``: with a warning naming why; not with
+    ``fall_back=False``); "off" (or nothing builds): address 0, the scalar step.
     """
     check_lane_mode(mode)
     from sixdof.envs.jaxpr_c_lanes import UnsupportedPrimitive, translate_lanes
 
-    for tried in LANE_MODES[LANE_MODES.index(mode):-1]:
-        key = (id(step_fn._closed), tried)
+    for tried in LANE_MODES[LANE_MODES.index(mode):-1] if fall_back else [mode][: mode != "off"]:
+        key = (id(step_fn._closed), tried, shared)
         if key not in _LANE_LIBS:
             vector = tried == "vector"
             try:
-                source = translate_lanes(step_fn._closed, LANE_WIDTH, vector_libm=vector)
+                source = translate_lanes(step_fn._closed, LANE_WIDTH, vector_libm=vector, shared=shared)
                 lib = _build(source, _LANE_FLAGS, cxx=True, libs=("-lmvec",) if vector else ())
                 _LANE_LIBS[key] = (step_fn._closed, ctypes.CDLL(lib).sixdof_lanes, "")  # jaxpr kept: its id stays
             except (NativeBuildError, UnsupportedPrimitive, OSError) as e:
@@ -287,14 +321,16 @@ def lane_function(step_fn: NativeFunction, mode: str, warn: bool = False) -> tup
     return 0, "off"
 
 
-def _run(n: int, mask: np.ndarray | None, other: _Call | None, masked: _Call | None, lane_width: int = 0) -> None:
+def _run(n: int, mask: np.ndarray | None, other: _Call | None, masked: _Call | None, lane_width: int = 0,
+         masked_lanes: bool = False) -> None:
     """Every row runs ``masked`` where ``mask`` (a contiguous bool array; None: nowhere), else ``other``; with
-    ``lane_width``, ``other`` is a lane function run on blocks of that many rows."""
+    ``lane_width``, ``other`` is a lane function run on tiles of that many rows (and ``masked`` too, with
+    ``masked_lanes``, once per tile with masked rows)."""
     where = None if mask is None else mask.ctypes.data
     rest = None if masked is None else ctypes.addressof(masked.struct)
     if lane_width:
         assert other is not None
-        _runner().sd_batch_lanes(n, lane_width, where, ctypes.addressof(other.struct), rest)
+        _runner().sd_batch_lanes(n, lane_width, where, ctypes.addressof(other.struct), rest, int(masked_lanes))
     else:
         _runner().sd_batch(n, where, None if other is None else ctypes.addressof(other.struct), rest)
 
@@ -323,17 +359,23 @@ class NativeBatch:
         self.packed = rows(step_out[nstate:])[0]
         self.seed_keys = np.zeros((n,) + tuple(reset_in[0][0]), reset_in[0][1])
         self.params = [np.zeros(tuple(s), d) for s, d in reset_in[1:]]
-        self.reset_obs, self.reset_truth = [np.zeros((n,) + tuple(s), d) for s, d in reset_out[nstate:]]
         shared = [False] + [True] * len(self.params)
+        # the resets of the running batch as lane code too (in the step's mode), once per tile with ended rows
+        reset_address = lane_function(reset_fn, self.lanes, shared=tuple(shared), fall_back=False)[0] if address else 0
+        self.lane_resets = bool(reset_address)
+        out_rows = rows if reset_address else (lambda specs: [np.zeros((n,) + tuple(s), d) for s, d in specs])
+        self.reset_obs, self.reset_truth = out_rows(reset_out[nstate:])
         reset_outs = self._state + [self.reset_obs, self.reset_truth]
         self._step = _Call(step_fn, self._state + [self.actions], [False] * (nstate + 1), self._state + [self.packed])
         self._reset = _Call(reset_fn, [self._state[0]] + self.params, shared, reset_outs)  # from the carried key
         self._seed = _Call(reset_fn, [self.seed_keys] + self.params, shared, reset_outs)
         # the step call and its block width, chosen once: the lane step over blocks, or the scalar step per row
-        self._stepper, self._step_width = self._step, 0
+        self._stepper, self._step_width, self._resetter = self._step, 0, self._reset
         if address:
             self._stepper = _Call(address, self._step.ins, [False] * (nstate + 1), self._step.outs)
             self._step_width = LANE_WIDTH
+        if reset_address:
+            self._resetter = _Call(reset_address, self._reset.ins, shared, reset_outs)
         _runner()
 
     @property
@@ -362,7 +404,8 @@ class NativeBatch:
         else:
             self.actions[...] = actions
         mask = np.ascontiguousarray(needs_reset, dtype=bool)
-        _run(self.num_envs, mask if mask.any() else None, self._stepper, self._reset, self._step_width)
+        _run(self.num_envs, mask if mask.any() else None, self._stepper, self._resetter, self._step_width,
+             self.lane_resets)
 
 
 MALLOC_TUNING_ENV = "SIXDOF_MALLOC_TUNING"  # "off": leave the C library's allocator as it is
@@ -433,24 +476,23 @@ class NativeVectorEngine:
         batch.reset_all(keys)
         self.t = np.zeros(self.num_envs, np.int64)
         self.needs[:] = False
-        info = {"state": batch.reset_truth.astype(np.float64), "_state": np.ones(self.num_envs, dtype=bool)}
-        return self._clip(batch.reset_obs), info
+        info = {"state": _rows(batch.reset_truth).astype(np.float64), "_state": np.ones(self.num_envs, dtype=bool)}
+        return self._clip(_rows(batch.reset_obs)), info
 
     def step(self, actions: np.ndarray, limit: int | None) -> tuple[Any, ...]:
         batch, needs, t, n = self.batch, self.needs, self.t, self.num_envs
         if t is None:
             raise RuntimeError("call reset() before step()")
         batch.step(actions, needs)
-        c, n_truth = self.columns, batch.reset_truth.shape[1]
+        c, n_truth = self.columns, batch.reset_truth.shape[-1]
         obs = np.empty((n, c.n_obs), np.float32)
         reward, values, truth = np.empty(n), np.empty((n, c.n_info)), np.empty((n, n_truth))
         terminated, truncated, diverged = np.empty(n, bool), np.empty(n, bool), np.empty(n, bool)
-        arrays = (batch.packed, batch.reset_obs, batch.reset_truth)
-        stride, col, _, tile = _layout(batch.packed, False)
-        size = batch.packed.dtype.itemsize
-        self._finish(n, stride // size, max(col, size) // size, tile, c.n_obs, c.reward, c.terminated, c.diverged, c.info, c.n_info, c.truth,
-                     n_truth, *[_data(a) for a in arrays], needs.ctypes.data if needs.any() else None,
-                     t.ctypes.data, -1 if limit is None else int(limit), self.low.ctypes.data, self.high.ctypes.data,
+        layouts = [_elements(a) for a in (batch.packed, batch.reset_obs, batch.reset_truth)]
+        self._finish(n, *layouts[0], c.n_obs, c.reward, c.terminated, c.diverged, c.info, c.n_info, c.truth, n_truth,
+                     *[_data(a) for a in (batch.packed, batch.reset_obs, batch.reset_truth)], *layouts[1], *layouts[2],
+                     needs.ctypes.data if needs.any() else None, t.ctypes.data, -1 if limit is None else int(limit),
+                     self.low.ctypes.data, self.high.ctypes.data,
                      *[a.ctypes.data for a in (obs, reward, terminated, truncated, diverged, values, truth)])
         mask = np.ones(n, dtype=bool)
         info: dict[str, Any] = {}
@@ -459,7 +501,7 @@ class NativeVectorEngine:
             info["final_obs"], info["_final_obs"] = obs.copy(), done  # every step, as the JAX vector env
             if done.any():
                 batch.reset_done(done)
-                obs[done] = self._clip(batch.reset_obs[done])
+                obs[done] = self._clip(_rows(batch.reset_obs)[done])
                 t[done] = 0
         else:
             self.needs = done

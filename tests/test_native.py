@@ -287,6 +287,21 @@ def test_native_env_in_float32_follows_the_jax_env():
         "        got = steps[k]\n"
         "        assert np.array_equal(got[0][i], o) and (got[1][i], got[2][i], got[3][i]) == (r, te, tr), (i, k)\n"
         "assert ends >= 1, ends\n"
+        "lanes_on = ve.unwrapped.native_lanes == 'exact'\n"
+        "assert ve.unwrapped._native.batch.lane_resets == lanes_on\n"  # the resets run as lane code too
+        # SAME_STEP autoreset on the lanes: the ended rows reset at once (one row at a time, on the tiles)
+        "vs = gym.make_vec('QuadTrack-v0', 2, backend='native', native_lanes='exact', "
+        "autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)\n"
+        "so, _ = vs.reset(seed=3); assert np.array_equal(so, vo)\n"
+        "same = [vs.step(a) for a in vacts]; ends = 0\n"
+        "for i in range(2):\n"
+        "    en.reset(seed=3 + i)\n"
+        "    for k, a in enumerate(vacts):\n"
+        "        o, r, te, tr, _ = en.step(a[i]); got = same[k]\n"
+        "        if te or tr:\n"
+        "            assert np.array_equal(got[4]['final_obs'][i], o), (i, k); o, _ = en.reset(); ends += 1\n"
+        "        assert np.array_equal(got[0][i], o) and (got[1][i], got[2][i], got[3][i]) == (r, te, tr), (i, k)\n"
+        "assert ends >= 1, ends\n"
         # the default lane step (glibc's vector math where there are AVX2 and a C++ compiler): the same steps to
         # float rounding until the first episode end
         "import shutil\n"
