@@ -363,7 +363,9 @@ class NativeBatch:
         # the resets of the running batch as lane code too (in the step's mode), once per tile with ended rows
         reset_address = lane_function(reset_fn, self.lanes, shared=tuple(shared), fall_back=False)[0] if address else 0
         self.lane_resets = bool(reset_address)
-        out_rows = rows if reset_address else (lambda specs: [np.zeros((n,) + tuple(s), d) for s, d in specs])
+        out_rows: Any = rows if reset_address else (lambda specs: [np.zeros((n,) + tuple(s), d) for s, d in specs])
+        self.reset_obs: np.ndarray | Tiles
+        self.reset_truth: np.ndarray | Tiles
         self.reset_obs, self.reset_truth = out_rows(reset_out[nstate:])
         reset_outs = self._state + [self.reset_obs, self.reset_truth]
         self._step = _Call(step_fn, self._state + [self.actions], [False] * (nstate + 1), self._state + [self.packed])
@@ -379,7 +381,7 @@ class NativeBatch:
         _runner()
 
     @property
-    def state_rows(self) -> list[np.ndarray]:
+    def state_rows(self) -> list[Any]:
         """The key (N, 2) and packed state leaves (N, ...) of every sub-env (:class:`Tiles` when the lane step
         runs: index a row or take ``rows()``)."""
         return self._state
