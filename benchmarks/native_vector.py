@@ -1,20 +1,22 @@
 """Where the time of a ``make_vec(id, N, backend="native")`` step goes: the C batch call (step and reset rows),
 the C output pass, and the Python around them.
 
-Run: ``python -m sixdof.benchmarks.native_vector [--ids QuadHover-v0,AUVDepth-v0] [--sizes 1024,4096]
-[--steps 200] [--lanes vector,exact,off] [--malloc]``. ``--lanes`` lists the ``native_lanes`` modes to run side by side
-(default ``vector,off``: the SIMD lane step against one sub-env per call); the "lanes" column says the mode
-each env runs in (a mode that cannot be built falls back, :func:`sixdof.envs.native_vector.lane_function`). Each env takes pre-drawn random actions in [-1, 1] (as ``benchmarks/envs.py``; the episodes that
-end are reset by the autoreset), and every ``env.step`` is timed together with the two C calls inside it
-(:mod:`sixdof.envs.native_vector`: ``_run`` and the engine's ``sd_finish`` pass, wrapped here with timers);
-the table gives the medians over the steps, in ms, the steps/s of the median step and those of the mean step
-(the throughput, with the occasional slow step: page faults come in bursts). The envs are timed in
-interleaved rounds of 20 steps, so a drift of the machine's speed moves all rows alike.
+Run: ``python -m sixdof.benchmarks.native_vector [--ids QuadHover-v0,AUVDepth-v0] [--sizes 1024,4096] [--steps 200]
+[--lanes vector,exact,off] [--malloc]``. ``--lanes`` lists the ``native_lanes`` modes to run side by side (default
+``vector,off``: the SIMD lane step against one sub-env per call); the "lanes" column says the mode each env runs in
+(a mode that cannot be built falls back, :func:`sixdof.envs.native_vector.lane_function`). Each env takes pre-drawn
+random actions in [-1, 1] (as ``benchmarks/envs.py``; the episodes that end are reset by the autoreset), and every
+``env.step`` is timed together with the two C calls inside it (:mod:`sixdof.envs.native_vector`: ``_run`` and the
+engine's ``sd_finish`` pass, wrapped here with timers); the table gives the medians over the steps, in ms, the
+steps/s of the median step and those of the mean step (the throughput, with the occasional slow step: page faults
+come in bursts). The envs are timed in interleaved rounds of 20 steps, so a drift of the machine's speed moves all
+rows alike.
 
 ``--malloc`` runs each id alone in fresh processes (as a user's training process holds one vector env) with the
 allocator tuning of :func:`sixdof.envs.native_vector.tune_malloc` on (the default) and off
-(``SIXDOF_MALLOC_TUNING=off``), in alternating order, two processes each, and gives each row's median env.step
-and steps/s (of the median and of the mean step) over its processes (the tuning is per process, so it cannot be interleaved within one).
+(``SIXDOF_MALLOC_TUNING=off``), in alternating order, two processes each, and gives each row's median env.step and
+steps/s (of the median and of the mean step) over its processes (the tuning is per process, so it cannot be
+interleaved within one).
 """
 
 from __future__ import annotations
@@ -130,7 +132,8 @@ def main(argv: list[str] | None = None) -> None:
     if bad:
         ap.error(f"--lanes: unknown mode {bad[0]!r} (choose from {', '.join(native_vector.LANE_MODES)})")
     if args.malloc:
-        rows = malloc_rows(args.ids.split(","), ["--sizes", args.sizes, "--steps", str(args.steps), "--lanes", args.lanes])
+        child = ["--sizes", args.sizes, "--steps", str(args.steps), "--lanes", args.lanes]
+        rows = malloc_rows(args.ids.split(","), child)
         print(f"# make_vec(id, N, backend='native') step with the malloc tuning on / off, medians over {args.steps} "
               "steps of random actions, median of 2 processes each [ms]")
         print_table(["env id", "N", "lanes", "malloc tuning", "env.step", "steps/s", "steps/s, mean"], rows)

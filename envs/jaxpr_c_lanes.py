@@ -164,7 +164,7 @@ def translate_lanes(closed_jaxpr: Any, width: int, name: str = "sixdof_lanes", v
             copies += [f"  if (out[{j}] != in[{j}] || out_stride[{j}] != in_stride[{j}]) {{"] + group + ["  }"]
     body = tr.lines + copies + stores
     used = sorted({(int(a), int(b)) for line in body for a, b in _LOADED_REF.findall(line)})
-    pointers = ["  (void)nvalid; /* lanes past it are padding columns, computed and written like the others */",
+    pointers = ["  (void)nvalid; /* lanes past it: the last tile's padding rows, computed and written too */",
                 "  vi sd_keep = {}; int sd_any = 0;",
                 "  if (skip) for (int l = 0; l < SD_W; l++) if (skip[l]) { sd_keep[l] = -1; sd_any = 1; }"]
     for i in range(len(in_specs)):

@@ -3,13 +3,17 @@
 ``gym.make_vec(id, n, backend="native")`` builds a single native env (:mod:`sixdof.envs.native`: the JAX step
 and reset traced and compiled to C) and runs its step and reset for all sub-envs in one call of a small C batch
 runner, parallel over the CPU's cores with OpenMP when the compiler has it (``$OMP_NUM_THREADS`` caps the
-threads). In float32 the step is also translated to SIMD lane code (:mod:`sixdof.envs.jaxpr_c_lanes`, 8
-sub-envs per call, ``native_lanes``, see :func:`lane_function`); the resets stay one sub-env per call. The
-state of the whole batch lives in numpy arrays, one row per sub-env, updated in place (the translated functions
-compute every output before writing one, and skip the elements passed through unchanged, such as the
-parameters). One more C pass turns the step's packed rows into the vector env's outputs (the observation
-clipped to its space, reward, flags, info values and true state; the rows reset in this call take their reset
-observation), so a step costs two C calls and no per-column numpy work.
+threads). In float32 the step and the reset are also translated to SIMD lane code (:mod:`sixdof.envs.jaxpr_c_lanes`,
+8 sub-envs per call, ``native_lanes``, see :func:`lane_function`). The state of the whole batch lives in numpy
+arrays updated in place (the translated functions compute every output before writing one, and skip the
+elements passed through unchanged, such as the parameters): one row per sub-env for the scalar step, and
+:class:`Tiles` of 8 rows, element-major inside a tile, for the lane step, so that it moves one vector per element.
+The resets of the running batch run once per tile that has ended rows, as lane code skipping the others; the
+seeded resets and SAME_STEP's resets run one row at a time, on a copy of the row. One more C pass turns the
+step's packed rows into the vector env's outputs (the observation clipped to its space, reward, flags, info
+values and true state; the rows reset in this call take their reset observation), so a step costs two C calls
+and no per-column numpy work. The first native vector env of a process tunes glibc's allocator so that the step's
+fresh output arrays reuse freed memory instead of faulting in new pages (:func:`tune_malloc`).
 
 Autoreset NEXT_STEP (Gymnasium's default): the call after an episode end resets that sub-env from its carried
 key (as a single env's ``reset()`` does) and returns its first observation with reward 0; SAME_STEP: the ending
@@ -128,9 +132,10 @@ void sd_batch_lanes(int n, int w, const uint8_t *mask, const sd_call *lanes, con
 static inline float sd_clip(float x, float lo, float hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
 /* The vector env's outputs from the packed step rows (element k of row i at packed[(i / ptile) * prow + i % ptile +
-   k * pel]: row-major or tiles; reset_obs and reset_truth alike with o* and t*; the columns of envs.shell.step_columns: obs at 0, reward, terminated, diverged, n_info info values from info_at, n_truth truth values from truth_at); the rows
-   with needs[i] take their reset observation and true state, reward 0, no flags, t = 0. t counts the steps since
-   reset (in/out); truncated = diverged or t >= limit (limit < 0: none). */
+   k * pel]: row-major or tiles; reset_obs and reset_truth alike with o* and t*; the columns of
+   envs.shell.step_columns: obs at 0, reward, terminated, diverged, n_info info values from info_at, n_truth truth
+   values from truth_at); the rows with needs[i] take their reset observation and true state, reward 0, no flags, t
+   = 0. t counts the steps since reset (in/out); truncated = diverged or t >= limit (limit < 0: none). */
 #define SD_FINISH(NAME, T)                                                                                       \
 void NAME(int n, int64_t prow, int64_t pel, int64_t ptile, int n_obs, int reward_at, int term_at, int div_at,    \
           int info_at, int n_info, int truth_at, int n_truth, const T *packed, const T *reset_obs,               \
