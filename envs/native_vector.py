@@ -132,7 +132,7 @@ void sd_batch_lanes(int n, int w, const uint8_t *mask, const sd_call *lanes, con
 static inline float sd_clip(float x, float lo, float hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
 /* The vector env's outputs from the packed step rows (element k of row i at packed[(i / ptile) * prow + i % ptile +
-   k * pel]: row-major or tiles; reset_obs and reset_truth alike with o* and t*; the columns of
+   k * pel]: row-major or tiles; reset_obs and reset_truth alike with o* and t*; values (n_info, n); the columns of
    envs.shell.step_columns: obs at 0, reward, terminated, diverged, n_info info values from info_at, n_truth truth
    values from truth_at); the rows with needs[i] take their reset observation and true state, reward 0, no flags, t
    = 0. t counts the steps since reset (in/out); truncated = diverged or t >= limit (limit < 0: none). */
@@ -146,13 +146,13 @@ void NAME(int n, int64_t prow, int64_t pel, int64_t ptile, int n_obs, int reward
   _Pragma("omp parallel for schedule(static)")                                                                   \
   for (int i = 0; i < n; i++) {                                                                                  \
     float *o = obs + (int64_t)i * n_obs;                                                                         \
-    double *v = values + (int64_t)i * n_info, *s = truth + (int64_t)i * n_truth;                                 \
+    double *v = values + i, *s = truth + (int64_t)i * n_truth; /* info value k at v[k * n] */                    \
     if (needs && needs[i]) {                                                                                     \
       const T *ro = reset_obs + (i / otile) * orow + i % otile;                                                  \
       const T *rs = reset_truth + (i / ttile) * trow + i % ttile;                                                \
       for (int k = 0; k < n_obs; k++) o[k] = sd_clip((float)ro[k * oel], low[k], high[k]);                       \
       reward[i] = 0.0; term[i] = 0; div[i] = 0; t[i] = 0;                                                        \
-      for (int k = 0; k < n_info; k++) v[k] = 0.0;                                                               \
+      for (int k = 0; k < n_info; k++) v[(int64_t)k * n] = 0.0;                                                  \
       for (int k = 0; k < n_truth; k++) s[k] = (double)rs[k * tel];                                              \
     } else {                                                                                                     \
       const T *row = packed + (i / ptile) * prow + i % ptile; /* element k at row[k * pel] */                    \
@@ -160,7 +160,7 @@ void NAME(int n, int64_t prow, int64_t pel, int64_t ptile, int n_obs, int reward
       reward[i] = (double)row[reward_at * pel];                                                                  \
       term[i] = row[term_at * pel] > 0.5; div[i] = row[div_at * pel] > 0.5;                                      \
       t[i] += 1;                                                                                                 \
-      for (int k = 0; k < n_info; k++) v[k] = (double)row[(info_at + k) * pel];                                  \
+      for (int k = 0; k < n_info; k++) v[(int64_t)k * n] = (double)row[(info_at + k) * pel];                     \
       for (int k = 0; k < n_truth; k++) s[k] = (double)row[(truth_at + k) * pel];                                \
     }                                                                                                            \
     trunc[i] = div[i] || (limit >= 0 && t[i] >= limit);                                                          \
@@ -493,7 +493,7 @@ class NativeVectorEngine:
         batch.step(actions, needs)
         c, n_truth = self.columns, batch.reset_truth.shape[-1]
         obs = np.empty((n, c.n_obs), np.float32)
-        reward, values, truth = np.empty(n), np.empty((n, c.n_info)), np.empty((n, n_truth))
+        reward, values, truth = np.empty(n), np.empty((c.n_info, n)), np.empty((n, n_truth))  # values: a row per key
         terminated, truncated, diverged = np.empty(n, bool), np.empty(n, bool), np.empty(n, bool)
         layouts = [_elements(a) for a in (batch.packed, batch.reset_obs, batch.reset_truth)]
         self._finish(n, *layouts[0], c.n_obs, c.reward, c.terminated, c.diverged, c.info, c.n_info, c.truth, n_truth,
@@ -513,7 +513,7 @@ class NativeVectorEngine:
         else:
             self.needs = done
         for j, k in enumerate(self.task.info_keys):
-            info[k] = values[:, j] > 0.5 if k in self.bool_keys else np.ascontiguousarray(values[:, j])
+            info[k] = values[j] > 0.5 if k in self.bool_keys else values[j]
             info["_" + k] = mask
         info.update({"state": truth, "_state": mask, "diverged": diverged, "_diverged": mask})
         return obs, reward, terminated, truncated, info
