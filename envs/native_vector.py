@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import ctypes
 import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import gymnasium as gym
@@ -350,7 +351,17 @@ class NativeBatch:
     def __init__(self, step_fn: NativeFunction, reset_fn: NativeFunction, num_envs: int, lanes: str = "off",
                  warn: bool = False):
         n = self.num_envs = int(num_envs)
-        address, self.lanes = lane_function(step_fn, lanes, warn)
+        shared = [False] + [True] * (len(reset_fn._in_specs) - 1)
+        # the step's and the resets' lane code compile at once (two compiler processes: the cold start of
+        # ROVStationKeep-v0 took 7.9 s + 3.1 s for them one after the other); the resets run in the step's mode
+        with ThreadPoolExecutor(2) as pool:
+            reset_job = pool.submit(lane_function, reset_fn, lanes, shared=tuple(shared), fall_back=False)
+            address, self.lanes = lane_function(step_fn, lanes, warn)
+            reset_address, reset_mode = reset_job.result()
+        if not address:
+            reset_address = 0
+        elif reset_mode != self.lanes:
+            reset_address = lane_function(reset_fn, self.lanes, shared=tuple(shared), fall_back=False)[0]
         rows: Any
         if address:  # the lane step reads and writes whole elements of 8 rows: the batch stored as tiles
             rows = lambda specs: [Tiles(n, s, d, LANE_WIDTH) for s, d in specs]  # noqa: E731
@@ -364,10 +375,7 @@ class NativeBatch:
         self.packed = rows(step_out[nstate:])[0]
         self.seed_keys = np.zeros((n,) + tuple(reset_in[0][0]), reset_in[0][1])
         self.params = [np.zeros(tuple(s), d) for s, d in reset_in[1:]]
-        shared = [False] + [True] * len(self.params)
-        # the resets of the running batch as lane code too (in the step's mode), once per tile with ended rows
-        reset_address = lane_function(reset_fn, self.lanes, shared=tuple(shared), fall_back=False)[0] if address else 0
-        self.lane_resets = bool(reset_address)
+        self.lane_resets = bool(reset_address)  # the running batch's resets as lane code, once per tile with ended rows
         out_rows: Any = rows if reset_address else (lambda specs: [np.zeros((n,) + tuple(s), d) for s, d in specs])
         self.reset_obs: np.ndarray | Tiles
         self.reset_truth: np.ndarray | Tiles
