@@ -295,10 +295,11 @@ def check_lane_mode(mode: str) -> None:
         raise ValueError(f"native_lanes must be one of {', '.join(map(repr, LANE_MODES))}, got {mode!r}")
 
 
-def lane_function(step_fn: NativeFunction, mode: str, warn: bool = False, shared: tuple[bool, ...] = (),
+def lane_function(fn: NativeFunction, mode: str, warn: bool = False, shared: tuple[bool, ...] = (),
                   fall_back: bool = True) -> tuple[int, str]:
-    """The address of ``step_fn`` as lane code (:mod:`sixdof.envs.jaxpr_c_lanes`; ``shared``: its inputs that
-    are one array for all sub-envs) and the mode it was built in.
+    """The address of ``fn`` (the step or the reset of a native env) as lane code
+    (:mod:`sixdof.envs.jaxpr_c_lanes`; ``shared``: its inputs that are one array for all sub-envs) and the mode it
+    was built in.
 
     ``mode`` "vector": SIMD over :data:`LANE_WIDTH` sub-envs with glibc's vector math (libmvec, AVX2), each
     sub-env equal to the scalar step to float rounding; "exact": SIMD with the C library's scalar functions lane
@@ -310,15 +311,15 @@ def lane_function(step_fn: NativeFunction, mode: str, warn: bool = False, shared
     from sixdof.envs.jaxpr_c_lanes import UnsupportedPrimitive, translate_lanes
 
     for tried in LANE_MODES[LANE_MODES.index(mode):-1] if fall_back else [mode][: mode != "off"]:
-        key = (id(step_fn._closed), tried, shared)
+        key = (id(fn._closed), tried, shared)
         if key not in _LANE_LIBS:
             vector = tried == "vector"
             try:
-                source = translate_lanes(step_fn._closed, LANE_WIDTH, vector_libm=vector, shared=shared)
+                source = translate_lanes(fn._closed, LANE_WIDTH, vector_libm=vector, shared=shared)
                 lib = _build(source, _LANE_FLAGS, cxx=True, libs=("-lmvec",) if vector else ())
-                _LANE_LIBS[key] = (step_fn._closed, ctypes.CDLL(lib).sixdof_lanes, "")  # jaxpr kept: its id stays
+                _LANE_LIBS[key] = (fn._closed, ctypes.CDLL(lib).sixdof_lanes, "")  # jaxpr kept: its id stays
             except (NativeBuildError, UnsupportedPrimitive, OSError) as e:
-                _LANE_LIBS[key] = (step_fn._closed, None, str(e).splitlines()[0])
+                _LANE_LIBS[key] = (fn._closed, None, str(e).splitlines()[0])
         _, func, why = _LANE_LIBS[key]
         if func is not None:
             return int(ctypes.cast(func, ctypes.c_void_p).value or 0), tried

@@ -198,6 +198,38 @@ def test_scalar_calls_read_and_write_tiled_rows_through_a_copy():
             assert total[r] == 0.0
 
 
+def test_shared_inputs_are_broadcast_to_every_lane():
+    """Lane code with ``shared`` inputs (the resets' parameters: one array for all rows) equals the scalar
+    function row by row, and the lanes skipped keep their outputs."""
+    import ctypes
+
+    def reset(key, gain, offset):
+        return key ^ jnp.uint32(7), gain @ jnp.stack([jnp.float32(1.0), key[0].astype(jnp.float32)]) + offset
+
+    example = (jax.ShapeDtypeStruct((2,), jnp.uint32), jax.ShapeDtypeStruct((3, 2), jnp.float32),
+               jax.ShapeDtypeStruct((), jnp.float32))
+    nf = _float32(reset, *example)
+    lib = _build(translate_lanes(nf._closed, 8, shared=(False, True, True)), ("-march=native",), cxx=True)
+    address = int(ctypes.cast(ctypes.CDLL(lib).sixdof_lanes, ctypes.c_void_p).value or 0)
+    n = 10
+    keys = np.arange(2 * n, dtype=np.uint32).reshape(n, 2)
+    gain, offset = np.arange(6, dtype=np.float32).reshape(3, 2) / 4, np.array(0.5, np.float32)
+    tiles, out = _tiles(keys), _tiles(np.full((n, 3), -1.0, np.float32))
+    skip = np.zeros(n, bool)
+    skip[4] = True
+    call = native_vector._Call(address, [tiles, gain, offset], [False, True, True], [tiles, out])
+    native_vector._run(n, skip, call, None, native_vector.LANE_WIDTH)
+    got_keys, got = tiles.rows(), out.rows()
+    for r in range(n):
+        if skip[r]:
+            np.testing.assert_array_equal(got_keys[r], keys[r])
+            np.testing.assert_array_equal(got[r], -1.0)
+        else:
+            k_ref, v_ref = nf(keys[r], gain, offset)
+            np.testing.assert_array_equal(got_keys[r], k_ref)
+            np.testing.assert_array_equal(got[r], v_ref)
+
+
 def test_lane_code_refuses_dtypes_without_lanes():
     closed = jax.make_jaxpr(lambda x: x * 2.0)(jax.ShapeDtypeStruct((3,), jnp.float64))
     with pytest.raises(UnsupportedPrimitive, match="float64"):
