@@ -434,8 +434,9 @@ def tune_malloc() -> bool:
 
     Every vector step returns fresh arrays (observations, rewards, info values, the true state: about 1.3 MB at
     N = 4096). With glibc's defaults they come from fresh pages (mmap, or a heap trimmed after each step), and
-    the page faults, taken by the threads of the output pass at once, cost more than the physics: QuadHover-v0 at
-    N = 4096 ran 2-3x faster with these two settings (``benchmarks/native_vector.py --malloc``). Skipped when
+    the page faults, taken by the threads of the output pass at once, cost as much as the step. With the tuning,
+    one vector env per process at N = 4096 gave 0.86x-1.65x the steps/s without it (QuadHover-v0 1.5x-1.6x; the
+    gain depends on what else the process allocates: README, ``benchmarks/native_vector.py --malloc``). Skipped when
     ``$SIXDOF_MALLOC_TUNING`` is "off", when any ``MALLOC_*`` variable is set (the user's own tuning), and where
     the C library has no ``mallopt`` (not glibc)."""
     global _malloc_tuned
