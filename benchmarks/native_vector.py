@@ -102,17 +102,23 @@ def malloc_rows(ids: list[str], argv: list[str], processes: int = 2) -> list[lis
     rows = []
     for env_id in ids:
         runs: dict[str, list[list[list[str]]]] = {"on": [], "off": []}
+        applied: dict[str, set[bool]] = {"on": set(), "off": set()}
         for _ in range(processes):
             for setting in ("off", "on"):
                 env = dict(os.environ, **{native_vector.MALLOC_TUNING_ENV: setting})
                 out = subprocess.run([sys.executable, "-m", "sixdof.benchmarks.native_vector", "--ids", env_id, *argv,
                                       "--json"], env=env, capture_output=True, text=True, check=True).stdout
-                runs[setting].append(json.loads(out.strip().splitlines()[-1]))
+                result = json.loads(out.strip().splitlines()[-1])
+                runs[setting].append(result["rows"])
+                applied[setting].add(bool(result["tuned"]))
         for setting in ("on", "off"):
+            # "on" where the child could not tune (a MALLOC_* variable set, no glibc) says so
+            tuned = sorted(applied[setting])
+            label = setting if tuned == [setting == "on"] else f"{setting} (tuned: {tuned})"
             for k, row in enumerate(runs[setting][0]):
                 step_ms = statistics.median(float(r[k][3]) for r in runs[setting])
                 mean_rate = statistics.median(float(r[k][-1].replace(",", "")) for r in runs[setting])
-                rows.append([*row[:3], setting, f"{step_ms:.3f}", fmt_rate(int(row[1]) / (step_ms * 1e-3)),
+                rows.append([*row[:3], label, f"{step_ms:.3f}", fmt_rate(int(row[1]) / (step_ms * 1e-3)),
                              fmt_rate(mean_rate)])
     return rows
 
@@ -140,7 +146,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     rows = split_rows(args.ids.split(","), sizes, args.steps, lanes)
     if args.json:
-        print(json.dumps(rows))
+        print(json.dumps({"tuned": native_vector.tune_malloc(), "rows": rows}))
         return
     print(f"# make_vec(id, N, backend='native') step, medians over {args.steps} steps of random actions [ms]; "
           f"C batch runner threaded: {native_vector.RUNNER_THREADED}; malloc tuning: {native_vector.tune_malloc()}")

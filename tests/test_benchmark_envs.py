@@ -82,7 +82,8 @@ def test_native_vector_malloc_table_takes_the_median_of_its_processes(monkeypatc
         calls.append((cmd[cmd.index("--ids") + 1], setting))
         step = {"off": [2.0, 4.0], "on": [1.0, 4.0]}[setting][sum(c[1] == setting for c in calls) - 1]
         row = ["QuadHover-v0", "1000", "vector", str(step), "0", "0", "0", "1.0", "x", f"{1000 / step * 1e3:,.0f}"]
-        return subprocess.CompletedProcess(cmd, 0, stdout="noise\n" + json.dumps([row]) + "\n")
+        out = json.dumps({"tuned": setting == "on", "rows": [row]})
+        return subprocess.CompletedProcess(cmd, 0, stdout="noise\n" + out + "\n")
 
     monkeypatch.setattr(bench.subprocess, "run", fake_run)
     rows = bench.malloc_rows(["QuadHover-v0"], ["--sizes", "1000"], processes=2)
@@ -91,6 +92,11 @@ def test_native_vector_malloc_table_takes_the_median_of_its_processes(monkeypatc
     assert rows[0][4] == "2.500" and rows[0][5] == "400,000"  # the median of 1 and 4 ms
     assert rows[0][6] == "625,000"  # the median of the processes' mean-step rates, 1,000,000 and 250,000
     assert rows[1][4] == "3.000" and rows[1][5] == "333,333" and rows[1][6] == "375,000"
+    # a child that could not tune (a MALLOC_* variable set, no glibc): its rows say so
+    untuned = lambda cmd, env, **kw: subprocess.CompletedProcess(cmd, 0, stdout=json.dumps(  # noqa: E731
+        {"tuned": False, "rows": [["QuadHover-v0", "1000", "vector", "1.0", "0", "0", "0", "1.0", "x", "1,000"]]}))
+    monkeypatch.setattr(bench.subprocess, "run", untuned)
+    assert [r[3] for r in bench.malloc_rows(["QuadHover-v0"], [], processes=1)] == ["on (tuned: [False])", "off"]
 
 
 def test_malloc_tuning_is_on_by_default_and_can_be_turned_off():
