@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from sixdof.benchmarks.common import interleaved_median_rates
@@ -99,21 +101,26 @@ def test_native_vector_malloc_table_takes_the_median_of_its_processes(monkeypatc
     assert [r[3] for r in bench.malloc_rows(["QuadHover-v0"], [], processes=1)] == ["on (tuned: [False])", "off"]
 
 
-def test_malloc_tuning_is_on_by_default_and_can_be_turned_off():
-    """glibc: the native vector env keeps freed step outputs in the heap, unless $SIXDOF_MALLOC_TUNING=off or
-    the user set a MALLOC_* variable."""
-    import os
-    import subprocess
-    import sys
+def test_malloc_tuning_is_on_by_default_and_can_be_turned_off(monkeypatch):
+    """glibc: the native vector env keeps freed step outputs in the heap, once per process, unless
+    $SIXDOF_MALLOC_TUNING=off or the user set a MALLOC_* variable (the per-process flag reset between cases)."""
+    import ctypes
 
-    code = "from sixdof.envs.native_vector import tune_malloc; print(tune_malloc(), tune_malloc())"
-    base = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    from sixdof.envs import native_vector
 
-    def run(**extra):
-        return subprocess.run([sys.executable, "-c", code], env=dict(base, **extra), capture_output=True, text=True,
-                              check=True).stdout.split()
+    for k in [k for k in os.environ if k.startswith("MALLOC_")] + [native_vector.MALLOC_TUNING_ENV]:
+        monkeypatch.delenv(k, raising=False)
+    glibc = hasattr(ctypes.CDLL(None), "mallopt")
 
-    glibc = hasattr(__import__("ctypes").CDLL(None), "mallopt")
-    assert run() == ([str(glibc)] * 2)
-    assert run(SIXDOF_MALLOC_TUNING="off") == ["False", "False"]
-    assert run(MALLOC_ARENA_MAX="2") == ["False", "False"]
+    def fresh(**env):
+        for k, v in env.items():
+            monkeypatch.setenv(k, v)
+        monkeypatch.setattr(native_vector, "_malloc_tuned", None)
+        first = native_vector.tune_malloc()
+        for k in env:
+            monkeypatch.delenv(k)
+        return first, native_vector.tune_malloc()  # the second call keeps the first answer
+
+    assert fresh() == (glibc, glibc)
+    assert fresh(SIXDOF_MALLOC_TUNING="off") == (False, False)
+    assert fresh(MALLOC_ARENA_MAX="2") == (False, False)
