@@ -363,11 +363,9 @@ class NativeBatch:
             reset_address = 0
         elif reset_mode != self.lanes:
             reset_address = lane_function(reset_fn, self.lanes, shared=tuple(shared), fall_back=False)[0]
-        rows: Any
-        if address:  # the lane step reads and writes whole elements of 8 rows: the batch stored as tiles
-            rows = lambda specs: [Tiles(n, s, d, LANE_WIDTH) for s, d in specs]  # noqa: E731
-        else:
-            rows = lambda specs: [np.zeros((n,) + tuple(s), d) for s, d in specs]  # noqa: E731
+        plain = lambda specs: [np.zeros((n,) + tuple(s), d) for s, d in specs]  # noqa: E731
+        tiles = lambda specs: [Tiles(n, s, d, LANE_WIDTH) for s, d in specs]  # noqa: E731
+        rows: Any = tiles if address else plain  # the lane step moves whole elements of 8 rows: tiles
         step_in, step_out = step_fn._in_specs, step_fn._out_specs
         reset_in, reset_out = reset_fn._in_specs, reset_fn._out_specs
         nstate = len(step_in) - 1  # key + packed state leaves; the action is last
@@ -377,7 +375,7 @@ class NativeBatch:
         self.seed_keys = np.zeros((n,) + tuple(reset_in[0][0]), reset_in[0][1])
         self.params = [np.zeros(tuple(s), d) for s, d in reset_in[1:]]
         self.lane_resets = bool(reset_address)  # the running batch's resets as lane code, once per tile with ended rows
-        out_rows: Any = rows if reset_address else (lambda specs: [np.zeros((n,) + tuple(s), d) for s, d in specs])
+        out_rows: Any = tiles if reset_address else plain
         self.reset_obs: np.ndarray | Tiles
         self.reset_truth: np.ndarray | Tiles
         self.reset_obs, self.reset_truth = out_rows(reset_out[nstate:])
@@ -470,6 +468,9 @@ class NativeVectorEngine:
         self.t: np.ndarray | None = None  # steps since reset per sub-env (set by reset)
         self.needs = np.zeros(self.num_envs, bool)
         self._finish = getattr(_runner(), f"sd_finish_{self.batch.packed.dtype.name}")
+        finish_in = (self.batch.packed, self.batch.reset_obs, self.batch.reset_truth)  # fixed buffers: once
+        self._finish_layouts = [_elements(a) for a in finish_in]
+        self._finish_data = [_data(a) for a in finish_in]
         tune_malloc()
 
     def set_params(self, params: Any) -> None:
@@ -505,9 +506,9 @@ class NativeVectorEngine:
         obs = np.empty((n, c.n_obs), np.float32)
         reward, values, truth = np.empty(n), np.empty((c.n_info, n)), np.empty((n, n_truth))  # values: a row per key
         terminated, truncated, diverged = np.empty(n, bool), np.empty(n, bool), np.empty(n, bool)
-        layouts = [_elements(a) for a in (batch.packed, batch.reset_obs, batch.reset_truth)]
+        layouts, data = self._finish_layouts, self._finish_data
         self._finish(n, *layouts[0], c.n_obs, c.reward, c.terminated, c.diverged, c.info, c.n_info, c.truth, n_truth,
-                     *[_data(a) for a in (batch.packed, batch.reset_obs, batch.reset_truth)], *layouts[1], *layouts[2],
+                     *data, *layouts[1], *layouts[2],
                      needs.ctypes.data if needs.any() else None, t.ctypes.data, -1 if limit is None else int(limit),
                      self.low.ctypes.data, self.high.ctypes.data,
                      *[a.ctypes.data for a in (obs, reward, terminated, truncated, diverged, values, truth)])
