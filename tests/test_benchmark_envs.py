@@ -38,7 +38,9 @@ def test_rate_table_has_the_quad_ratio_column(capsys):
     for ratio_col, rate_col in ((-2, -4), (-1, -3)):  # the JAX vector envs' ratio, then the native ones'
         quad, auv = (float(rows[i][rate_col].replace(",", "")) for i in (REFERENCE_ID, "AUVDepth-v0"))
         assert rows["AUVDepth-v0"][ratio_col].endswith("x")
-        assert float(rows["AUVDepth-v0"][ratio_col][:-1]) == pytest.approx(quad / auv, abs=0.006)  # rates print rounded
+        # the rates print rounded to whole steps/s (+-0.5 each) and the ratio to 0.01
+        rounding = quad / auv * (0.5 / quad + 0.5 / auv) + 0.006
+        assert float(rows["AUVDepth-v0"][ratio_col][:-1]) == pytest.approx(quad / auv, abs=rounding)
     assert all(float(c.replace(",", "")) > 0 for c in rows["AUVDepth-v0"][2:-2])
 
 
