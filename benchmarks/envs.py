@@ -401,18 +401,20 @@ def _cold_warm(compile_once: Callable[..., float], **kwargs: Any) -> list[float]
 
 def print_compile_table(ids: list[str], big: int = 4096) -> None:
     """make + reset + first step of every id in fresh processes: cold (empty persistent cache), then warm; the
-    single env, make_vec(id, 1) and make_vec(id, big) (a training batch: its reset draws ``big`` seeded keys)."""
+    single env, make_vec(id, 1) and make_vec(id, big) (a training batch: its reset draws ``big`` seeded keys); and
+    ``backend="numpy"`` (no compile, and no JAX import: what a numpy-only process pays)."""
     rows = []
     for env_id in ids:
         single = _cold_warm(_sixdof_compile_once, vector=False, env_id=env_id)
         native = _cold_warm(_sixdof_compile_once, vector=False, env_id=env_id, backend="native")
         vec = _cold_warm(_sixdof_compile_once, vector=True, env_id=env_id)
         large = _cold_warm(_sixdof_compile_once, vector=True, env_id=env_id, num_envs=big)
-        rows.append([env_id] + [f"{t:.1f}" for t in single + native + vec + large])
+        numpy_s = _sixdof_compile_once("off", vector=False, env_id=env_id, backend="numpy")  # compiles nothing
+        rows.append([env_id] + [f"{t:.1f}" for t in single + native + vec + large] + [f"{numpy_s:.2f}"])
         print(f"  compiled {env_id}", flush=True)
     print("# make + reset + first step in a fresh process [s]: cold = empty persistent compile cache, warm = filled")
     print_table(["env id", "gym.make cold s", "gym.make warm s", "native cold s", "native warm s", "make_vec N=1 cold s", "make_vec N=1 warm s",
-                 f"make_vec N={big} cold s", f"make_vec N={big} warm s"], rows)
+                 f"make_vec N={big} cold s", f"make_vec N={big} warm s", "numpy s"], rows)
 
 
 def main(argv=None) -> None:

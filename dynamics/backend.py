@@ -8,19 +8,104 @@ never draws random numbers; noise enters through explicit arguments.
 
 from __future__ import annotations
 
-from typing import Any, TypeAlias
+import importlib
+import importlib.abc
+import importlib.util
+import sys
+from typing import TYPE_CHECKING, Any, Callable, TypeAlias
 
 import numpy as np
 
-try:  # JAX is an optional dependency (extra ``[jax]``).
+
+def _jax_installed() -> bool:
+    try:
+        return importlib.util.find_spec("jax") is not None
+    except (ImportError, ValueError, AttributeError):  # ValueError: sys.modules["jax"] set to None (blocked)
+        return False
+
+
+#: JAX is installed (an optional dependency, extra ``[jax]``). It is imported only when a JAX path first needs
+#: it (:class:`DeferredModule`), so a numpy-only process never pays its import (about 1.3 s on the CI machine).
+HAS_JAX = _jax_installed()
+
+
+class DeferredModule:
+    """Stand-in for a module imported at its first attribute access; it then puts the module itself in
+    ``owner``'s globals under ``alias``, so later lookups there cost nothing extra.
+
+    ``jax = DeferredModule("jax", __name__, "jax")`` in a module keeps ``import sixdof`` and the numpy
+    backend free of the JAX import."""
+
+    def __init__(self, name: str, owner: str, alias: str):
+        self._name, self._owner, self._alias = name, owner, alias
+
+    def __getattr__(self, attr: str) -> Any:
+        if attr.startswith("__"):  # copy/pickle/inspect probing the stand-in: not a reason to import
+            raise AttributeError(attr)
+        module = importlib.import_module(self._name)
+        setattr(sys.modules[self._owner], self._alias, module)
+        return getattr(module, attr)
+
+
+def jax_loaded() -> bool:
+    """True once JAX is imported in this process (by sixdof or anyone): until then no value can be a JAX array."""
+    return HAS_JAX and sys.modules.get("jax") is not None
+
+
+_ON_JAX_IMPORT: list[Callable[[], None]] = []  # run once, right after JAX's own import (when_jax_imported)
+
+
+class _JaxImportHook(importlib.abc.MetaPathFinder):
+    """Finds ``jax`` as the rest of ``sys.meta_path`` would, and runs the :func:`when_jax_imported` callbacks
+    right after the module has executed, before the importer gets it. Removes itself at that first import."""
+
+    def find_spec(self, name: str, path: Any = None, target: Any = None) -> Any:
+        if name != "jax":
+            return None
+        if self in sys.meta_path:
+            sys.meta_path.remove(self)
+        spec = importlib.util.find_spec("jax")
+        loader = getattr(spec, "loader", None)
+        if loader is None or not hasattr(loader, "exec_module"):
+            _run_jax_callbacks()  # an unusual loader: register as early as we can (the next sixdof call)
+            return spec
+        exec_module = loader.exec_module
+
+        def exec_then_register(module: Any) -> None:
+            exec_module(module)
+            _run_jax_callbacks()
+
+        loader.exec_module = exec_then_register
+        return spec
+
+
+def _run_jax_callbacks() -> None:
+    while _ON_JAX_IMPORT:
+        _ON_JAX_IMPORT.pop(0)()
+
+
+def when_jax_imported(callback: Callable[[], None]) -> None:
+    """Run ``callback`` now if JAX is imported, else right after its import (whoever imports it): how the
+    parameter dataclasses register as pytrees without importing JAX themselves."""
+    if jax_loaded():
+        callback()
+        return
+    _ON_JAX_IMPORT.append(callback)
+    if not any(isinstance(f, _JaxImportHook) for f in sys.meta_path):
+        sys.meta_path.insert(0, _JaxImportHook())
+
+
+def _jax_numpy() -> Any:
+    """The module ``jax.numpy`` itself (what :func:`namespace` returns), imported if need be."""
+    return sys.modules.get("jax.numpy") or importlib.import_module("jax.numpy")
+
+
+if TYPE_CHECKING:
     import jax
     import jax.numpy as jnp
-
-    HAS_JAX = True
-except ImportError:  # pragma: no cover - exercised only without jax installed
-    jax = None  # type: ignore[assignment]
-    jnp = None  # type: ignore[assignment]
-    HAS_JAX = False
+else:
+    jax = DeferredModule("jax", __name__, "jax")
+    jnp = DeferredModule("jax.numpy", __name__, "jnp")
 
 #: numpy.ndarray or jax.Array (Any for the type checker: jax and numpy share no protocol that mypy accepts for
 #: both, and every dynamics function also takes Python scalars where it takes arrays). The one alias for all of
@@ -31,6 +116,9 @@ Array: TypeAlias = Any
 __all__ = [
     "Array",
     "HAS_JAX",
+    "DeferredModule",
+    "jax_loaded",
+    "when_jax_imported",
     "namespace",
     "is_jax",
     "is_tracer",
@@ -45,16 +133,16 @@ __all__ = [
 
 def is_jax(x: Any) -> bool:
     """True if ``x`` is a JAX array or tracer."""
-    return HAS_JAX and isinstance(x, jax.Array)
+    return jax_loaded() and isinstance(x, jax.Array)
 
 
 def is_tracer(x: Any) -> bool:
     """True if ``x`` is an abstract JAX value (inside ``jit``/``vmap``/``grad``)."""
-    return HAS_JAX and isinstance(x, jax.core.Tracer)
+    return jax_loaded() and isinstance(x, jax.core.Tracer)
 
 
 def _leaves(obj: Any):
-    if HAS_JAX:
+    if jax_loaded():
         return jax.tree_util.tree_leaves(obj)
     if isinstance(obj, (list, tuple)):
         out = []
@@ -76,21 +164,21 @@ def namespace(*args: Any):
     Parameter dataclasses cache the answer for their own leaves (set at construction and at pytree
     unflattening), so the numpy path does not flatten a parameter tree on every call.
     """
-    if not HAS_JAX:
+    if not jax_loaded():  # nothing can hold a JAX array before JAX is imported
         return np
     for a in args:
         if isinstance(a, _PLAIN):
             continue
         if isinstance(a, jax.Array):
-            return jnp
+            return _jax_numpy()
         flag = getattr(a, "_sixdof_holds_jax", None)
         if flag is not None:
             if flag:
-                return jnp
+                return _jax_numpy()
             continue
         for leaf in _leaves(a):
             if isinstance(leaf, jax.Array):
-                return jnp
+                return _jax_numpy()
     return np
 
 

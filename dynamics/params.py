@@ -22,10 +22,12 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping, TypeVar
 
 import numpy as np
 
-from sixdof.dynamics.backend import HAS_JAX, is_tracer
+from sixdof.dynamics.backend import HAS_JAX, DeferredModule, jax_loaded, is_tracer, when_jax_imported
 
-if HAS_JAX:
+if TYPE_CHECKING:
     import jax
+else:
+    jax = DeferredModule("jax", __name__, "jax")
 
 T = TypeVar("T")
 
@@ -120,7 +122,8 @@ def params_dataclass(cls: type[T]) -> type[T]:
             object.__setattr__(obj, _XP_FLAG, _holds_jax(children))
             return obj
 
-        jax.tree_util.register_pytree_with_keys(dc, flatten_with_keys, unflatten, flatten)
+        # a pytree as soon as JAX is imported (now, or later by whoever imports it)
+        when_jax_imported(lambda: jax.tree_util.register_pytree_with_keys(dc, flatten_with_keys, unflatten, flatten))
     return dc
 
 
@@ -128,7 +131,7 @@ _XP_FLAG = "_sixdof_holds_jax"  # cached answer of "does any leaf hold a JAX arr
 
 
 def _holds_jax(values: Any) -> bool:
-    if not HAS_JAX:
+    if not jax_loaded():
         return False
     return any(isinstance(leaf, jax.Array) for leaf in jax.tree_util.tree_leaves(values))
 

@@ -66,9 +66,9 @@ def repeat(n: int, body: Any, carry: Any) -> Any:
     unrolled, so physics substeps do not multiply compile time), a Python loop for numpy."""
     if n == 1:
         return body(carry)
-    from sixdof.dynamics.backend import HAS_JAX, jax
+    from sixdof.dynamics.backend import jax, jax_loaded
 
-    if HAS_JAX and any(isinstance(leaf, jax.Array) for leaf in jax.tree_util.tree_leaves(carry)):
+    if jax_loaded() and any(isinstance(leaf, jax.Array) for leaf in jax.tree_util.tree_leaves(carry)):
         return jax.lax.fori_loop(0, n, lambda _, c: body(c), carry)
     for _ in range(n):
         carry = body(carry)

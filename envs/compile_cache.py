@@ -12,11 +12,15 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from sixdof.dynamics.backend import HAS_JAX
+from typing import TYPE_CHECKING
 
-if HAS_JAX:
+from sixdof.dynamics.backend import HAS_JAX, DeferredModule
+
+if TYPE_CHECKING:
     import jax
     import jax.numpy as jnp
+else:
+    jax, jnp = DeferredModule("jax", __name__, "jax"), DeferredModule("jax.numpy", __name__, "jnp")
 
 __all__ = ["COMPILE_CACHE_MIN_SECONDS", "compile_cache_dir", "enable_compile_cache", "vector_compiler_options"]
 

@@ -21,16 +21,19 @@ sub-env draws exactly what a single env with its key draws, as it does under ``v
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sixdof.dynamics.backend import HAS_JAX
+from sixdof.dynamics.backend import DeferredModule
 
-if HAS_JAX:  # the numpy backend draws from np_random and needs only check_noise_stream
+if TYPE_CHECKING:  # imported at first use: the numpy backend draws from np_random and needs only check_noise_stream
     import jax
     import jax.numpy as jnp
     from jax import lax
+else:
+    jax, jnp = DeferredModule("jax", __name__, "jax"), DeferredModule("jax.numpy", __name__, "jnp")
+    lax = DeferredModule("jax.lax", __name__, "lax")
 
 __all__ = ["NOISE_STREAMS", "check_noise_stream", "reset_draws", "step_draws", "step_draws_batch"]
 

@@ -9,11 +9,16 @@ and booleans pass through exactly.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
-
-import jax
-import jax.numpy as jnp
+from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
+
+from sixdof.dynamics.backend import DeferredModule
+
+if TYPE_CHECKING:
+    import jax
+    import jax.numpy as jnp
+else:
+    jax, jnp = DeferredModule("jax", __name__, "jax"), DeferredModule("jax.numpy", __name__, "jnp")
 
 __all__ = ["TreePacker"]
 

@@ -15,17 +15,16 @@ before the first JAX computation. Several GPUs are found as they are.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
-try:
-    import jax
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from sixdof.dynamics.backend import HAS_JAX, DeferredModule
 
-    HAS_JAX = True
-except ImportError:  # pragma: no cover - numpy-only install
-    HAS_JAX = False
+if TYPE_CHECKING:
+    import jax
+else:
+    jax = DeferredModule("jax", __name__, "jax")
 
 __all__ = ["use_cpu_devices", "resolve_shards", "batch_mesh", "batch_sharding", "shard_batched"]
 
@@ -73,11 +72,15 @@ def resolve_shards(num_envs: int, num_shards: int | None) -> int:
 
 def batch_mesh(num_shards: int) -> Any:
     """A 1-D mesh (axis ``"env"``) of the first ``num_shards`` local devices."""
+    from jax.sharding import Mesh
+
     return Mesh(np.array(jax.local_devices()[:num_shards]), (BATCH_AXIS,))
 
 
 def batch_sharding(mesh: Any) -> Any:
     """Leading axis split over the mesh (a batch of sub-envs)."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
     return NamedSharding(mesh, PartitionSpec(BATCH_AXIS))
 
 
@@ -85,6 +88,8 @@ def shard_batched(fn: Callable, mesh: Any, batched_in: tuple[bool, ...], num_out
     """``fn`` run per shard: arguments flagged in ``batched_in`` (and all ``num_out`` outputs, pytrees with the
     sub-env axis first) are split along their leading axis, the others are replicated. No collectives: each
     shard computes exactly what ``fn`` computes for its sub-envs."""
+    from jax.sharding import PartitionSpec
+
     spec_b, spec_r = PartitionSpec(BATCH_AXIS), PartitionSpec()
     in_specs = tuple(spec_b if b else spec_r for b in batched_in)
     out_specs = tuple(spec_b for _ in range(num_out))

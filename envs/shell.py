@@ -28,22 +28,24 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Callable, Mapping, NamedTuple
+from typing import TYPE_CHECKING, Any, Callable, Mapping, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sixdof.dynamics.backend import HAS_JAX, namespace
+from sixdof.dynamics.backend import HAS_JAX, DeferredModule, jax_loaded, namespace
 from sixdof.dynamics.effects import get_path, set_path
 from sixdof.envs.compile_cache import compile_cache_dir, enable_compile_cache
 from sixdof.envs.noise import check_noise_stream, reset_draws, step_draws
 
-if HAS_JAX:
+if TYPE_CHECKING:
     import jax
     import jax.numpy as jnp
+else:
+    jax, jnp = DeferredModule("jax", __name__, "jax"), DeferredModule("jax.numpy", __name__, "jnp")
 
-    from sixdof.envs.packing import TreePacker
+from sixdof.envs.packing import TreePacker  # noqa: E402  (it imports JAX at first use too)
 
 __all__ = ["ShellState", "SixDofEnv", "SixDofVectorEnv", "env_initializers", "randomize_params", "check_action", "get_param", "set_param",
            "enable_compile_cache", "compile_cache_dir", "make_rollout", "Rollout", "VectorCarry", "BOOL_INFO_KEYS"]
@@ -136,7 +138,7 @@ def _validate_spec(params: Any, spec: Mapping[str, float] | None) -> dict[str, f
 
 def _select(cond: Any, a: Any, b: Any) -> Any:
     """Elementwise ``where(cond, a, b)`` over matching pytrees (cond is a scalar)."""
-    if HAS_JAX and isinstance(cond, jax.Array):
+    if jax_loaded() and isinstance(cond, jax.Array):
         return jax.tree_util.tree_map(lambda x, y: jnp.where(cond, x, y), a, b)
     return a if bool(cond) else b
 

@@ -15,13 +15,13 @@ clipped to the observation space inside the jitted step.
 
 from __future__ import annotations
 
-from typing import Any, Callable, Mapping, NamedTuple
+from typing import TYPE_CHECKING, Any, Callable, Mapping, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sixdof.dynamics.backend import HAS_JAX
+from sixdof.dynamics.backend import HAS_JAX, DeferredModule
 from sixdof.envs.compile_cache import enable_compile_cache, vector_compiler_options
 from sixdof.envs.noise import step_draws_batch
 from sixdof.envs.sharding import batch_mesh, batch_sharding, resolve_shards, shard_batched
@@ -42,11 +42,13 @@ from sixdof.envs.shell import (
     coerce_params,
 )
 
-if HAS_JAX:
+if TYPE_CHECKING:
     import jax
     import jax.numpy as jnp
+else:
+    jax, jnp = DeferredModule("jax", __name__, "jax"), DeferredModule("jax.numpy", __name__, "jnp")
 
-    from sixdof.envs.packing import TreePacker
+from sixdof.envs.packing import TreePacker  # noqa: E402
 
 __all__ = ["SixDofVectorEnv", "VectorCarry", "Rollout", "make_rollout"]
 
