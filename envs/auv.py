@@ -72,7 +72,7 @@ from sixdof.dynamics.sensors.position import (
 from sixdof.envs.common import Samples, check_vehicle_name, wrap_angle
 from sixdof.envs.core import NoiseSizes, StepResult
 from sixdof.envs.marine_current import episode_current_reset, episode_current_step
-from sixdof.envs.shell import SixDofEnv, env_initializers
+from sixdof.envs.shell import RESET_OPTIONS_DOC, SixDofEnv, env_initializers
 from sixdof.envs.vector_shell import SixDofVectorEnv
 
 Array = Any
@@ -831,7 +831,7 @@ _ARGS = """
         noise_stream (JAX and native backends): "counter" (default) or "split", the JAX noise stream
             (:mod:`sixdof.envs.noise`; "split", the stream before, hashes about twice per draw); the numpy
             backend draws from ``np_random``.
-"""
+""" + RESET_OPTIONS_DOC
 
 
 def _make(mode: str):

@@ -42,7 +42,7 @@ from sixdof.dynamics.sensors.position import (
 )
 from sixdof.envs.common import Samples, repeat, tracking_reward
 from sixdof.envs.core import NoiseSizes, StepResult
-from sixdof.envs.shell import SixDofEnv, env_initializers
+from sixdof.envs.shell import RESET_OPTIONS_DOC, SixDofEnv, env_initializers
 from sixdof.envs.vector_shell import SixDofVectorEnv
 
 __all__ = [
@@ -438,7 +438,7 @@ _COMMON_ARGS = """
             ``native_lanes``: "vector", the default, with glibc's vector math, equal to the single native env
             to float rounding; "exact", bit for bit; "off", one sub-env per call; float64 has no lanes).
         render_mode: "rgb_array" or "human"; divergence_reward (-10): the reward of a diverged step.
-        noise_stream (JAX and native backends): "counter" (default) or "split", the JAX noise stream
+""" + RESET_OPTIONS_DOC + """        noise_stream (JAX and native backends): "counter" (default) or "split", the JAX noise stream
             (:mod:`sixdof.envs.noise`; "split", the stream before, hashes about twice per draw); the numpy
             backend draws from ``np_random``.
 """
@@ -447,7 +447,8 @@ _COMMON_SPACES = """
     Action Space:
         ``Box(-1, 1, (4,), float32)``, rescaled inside the env (see ``control``). With "rotor_speeds",
         a_i = 2 (w_i / w_max)^2 - 1, so hover is a_i ~ -0.11 for the Crazyflie. Motor lag
-        (tau = 25 ms), saturation [w_min, w_max] are always in the loop.
+        (tau = 25 ms), saturation [w_min, w_max] are always in the loop. Actions outside [-1, 1] are clipped
+        to the box; non-finite actions raise a ValueError (a vector env's names the sub-envs).
 
     Observation Space: ``Box(-high, high, (25,), float32)`` (values are clipped to these finite bounds:
         2 x bound, 60 m/s, 1, 40 rad/s, 1, 10 m/s by block), built from the simulated sensors:

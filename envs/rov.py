@@ -90,7 +90,7 @@ from sixdof.dynamics.sensors.position import (
 from sixdof.envs.common import Samples, check_vehicle_name, tracking_reward, wrap_angle
 from sixdof.envs.core import NoiseSizes, StepResult
 from sixdof.envs.marine_current import episode_current_reset, episode_current_step
-from sixdof.envs.shell import SixDofEnv, env_initializers
+from sixdof.envs.shell import RESET_OPTIONS_DOC, SixDofEnv, env_initializers
 from sixdof.envs.vector_shell import SixDofVectorEnv
 
 Array = Any
@@ -549,7 +549,7 @@ def _make():
 
 
 class ROVStationKeepEnv(SixDofEnv):
-    """BlueROV2 Heavy holds position and heading in a varying ocean current (``ROVStationKeep-v0``).
+    __doc__ = """BlueROV2 Heavy holds position and heading in a varying ocean current (``ROVStationKeep-v0``).
 
     Description:
         A BlueROV2 Heavy (8 T200 thrusters, vectored-6DOF frame; von Benzon et al. 2022 model, sea water,
@@ -674,7 +674,7 @@ class ROVStationKeepEnv(SixDofEnv):
         noise_stream (JAX and native backends): "counter" (default) or "split", the JAX noise stream
             (:mod:`sixdof.envs.noise`; "split", the stream before, hashes about twice per draw); the numpy
             backend draws from ``np_random``.
-
+""" + RESET_OPTIONS_DOC + """
     Version History:
         v0: initial release (sixdof 0.1.0); 1000 steps (100 s) per episode. Before the release: the
             thruster lag feeds the RK4 stages at their times and substeps 5 -> 3 (``actuator_sampling="end",

@@ -47,6 +47,15 @@ else:
 
 from sixdof.envs.packing import TreePacker  # noqa: E402  (it imports JAX at first use too)
 
+#: Every env manual's section on ``reset(options=...)`` (the keys :func:`check_reset_options` allows)
+RESET_OPTIONS_DOC = """
+    Reset options (``env.reset(seed=..., options=...)``):
+        "params": the parameters of the episode this reset starts, in any form ``params=`` takes (a full task
+            params object, or vehicle parameters alone). A single env's later resets without it go back to the
+            env's own ``params``; a vector env's sub-envs (their autoresets included) keep them until a reset
+            passes "params" again. Any other key raises a ValueError naming it and the allowed keys.
+"""
+
 __all__ = ["ShellState", "SixDofEnv", "SixDofVectorEnv", "env_initializers", "randomize_params", "check_action", "get_param", "set_param",
            "enable_compile_cache", "compile_cache_dir", "make_rollout", "Rollout", "VectorCarry", "BOOL_INFO_KEYS"]
 
