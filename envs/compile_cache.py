@@ -10,9 +10,9 @@ a task's jitted reset/step compiles once per machine, not once per process: dire
 
 from __future__ import annotations
 
-import gymnasium as gym
-
 from typing import TYPE_CHECKING
+
+import gymnasium as gym
 
 from sixdof.dynamics.backend import HAS_JAX, DeferredModule
 

@@ -10,6 +10,7 @@ and booleans pass through exactly.
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any, NamedTuple
+
 import numpy as np
 
 from sixdof.dynamics.backend import DeferredModule

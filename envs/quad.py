@@ -438,10 +438,10 @@ _COMMON_ARGS = """
             ``native_lanes``: "vector", the default, with glibc's vector math, equal to the single native env
             to float rounding; "exact", bit for bit; "off", one sub-env per call; float64 has no lanes).
         render_mode: "rgb_array" or "human"; divergence_reward (-10): the reward of a diverged step.
-""" + RESET_OPTIONS_DOC + """        noise_stream (JAX and native backends): "counter" (default) or "split", the JAX noise stream
+        noise_stream (JAX and native backends): "counter" (default) or "split", the JAX noise stream
             (:mod:`sixdof.envs.noise`; "split", the stream before, hashes about twice per draw); the numpy
             backend draws from ``np_random``.
-"""
+""" + RESET_OPTIONS_DOC
 
 _COMMON_SPACES = """
     Action Space:

@@ -50,3 +50,19 @@ def test_manual_lists_the_reset_options_the_env_takes(env_id):
         env.unwrapped.reset(seed=0, options={"colour": "red"})  # (the wrappers stay unaware of the failed reset)
     env.reset(seed=0, options={"params": env.unwrapped.params})  # a listed option is taken
     assert np.isfinite(env.step(np.zeros(env.action_space.shape, np.float32))[1])
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_manual_arguments_section_names_every_keyword(env_id):
+    import inspect
+
+    env = gym.make(env_id, backend="numpy").unwrapped
+    doc = type(env).__doc__ or ""
+    arguments = doc[doc.index("\n    Arguments"):doc.index("\n    Reset options")]
+    names = []
+    for fn in (type(env).__init__, type(env.task).__init__):
+        names += [p.name for p in inspect.signature(fn).parameters.values()
+                  if p.name != "self" and p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)]
+    assert len(names) > 10
+    missing = [n for n in names if n not in arguments]
+    assert not missing, f"{env_id}: keyword arguments not in the Arguments section: {missing}"
