@@ -38,14 +38,13 @@ from sixdof.dynamics.backend import HAS_JAX, DeferredModule, jax_loaded, namespa
 from sixdof.dynamics.effects import get_path, set_path
 from sixdof.envs.compile_cache import compile_cache_dir, enable_compile_cache
 from sixdof.envs.noise import check_noise_stream, reset_draws, step_draws
+from sixdof.envs.packing import TreePacker
 
 if TYPE_CHECKING:
     import jax
     import jax.numpy as jnp
 else:
     jax, jnp = DeferredModule("jax", __name__, "jax"), DeferredModule("jax.numpy", __name__, "jnp")
-
-from sixdof.envs.packing import TreePacker  # noqa: E402  (it imports JAX at first use too)
 
 #: Every env manual's section on ``reset(options=...)`` (the keys :func:`check_reset_options` allows)
 RESET_OPTIONS_DOC = """

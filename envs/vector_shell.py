@@ -24,6 +24,7 @@ from gymnasium import spaces
 from sixdof.dynamics.backend import HAS_JAX, DeferredModule
 from sixdof.envs.compile_cache import enable_compile_cache, vector_compiler_options
 from sixdof.envs.noise import step_draws_batch
+from sixdof.envs.packing import TreePacker
 from sixdof.envs.sharding import batch_mesh, batch_sharding, resolve_shards, shard_batched
 from sixdof.envs.shell import (
     _JIT_CACHE,
@@ -47,8 +48,6 @@ if TYPE_CHECKING:
     import jax.numpy as jnp
 else:
     jax, jnp = DeferredModule("jax", __name__, "jax"), DeferredModule("jax.numpy", __name__, "jnp")
-
-from sixdof.envs.packing import TreePacker  # noqa: E402
 
 __all__ = ["SixDofVectorEnv", "VectorCarry", "Rollout", "make_rollout"]
 
