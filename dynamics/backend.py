@@ -49,7 +49,11 @@ class DeferredModule:
 
 def jax_loaded() -> bool:
     """True once JAX is imported in this process (by sixdof or anyone): until then no value can be a JAX array."""
-    return HAS_JAX and sys.modules.get("jax") is not None
+    if not HAS_JAX or sys.modules.get("jax") is None:
+        return False
+    if _ON_JAX_IMPORT:  # imported past the import hook (a loader it could not wrap): register now
+        _run_jax_callbacks()
+    return True
 
 
 _ON_JAX_IMPORT: list[Callable[[], None]] = []  # run once, right after JAX's own import (when_jax_imported)
@@ -67,8 +71,7 @@ class _JaxImportHook(importlib.abc.MetaPathFinder):
         spec = importlib.util.find_spec("jax")
         loader = getattr(spec, "loader", None)
         if loader is None or not hasattr(loader, "exec_module"):
-            _run_jax_callbacks()  # an unusual loader: register as early as we can (the next sixdof call)
-            return spec
+            return spec  # a loader without exec_module: the callbacks run at the next jax_loaded() instead
         exec_module = loader.exec_module
 
         def exec_then_register(module: Any) -> None:

@@ -268,6 +268,13 @@ def _rows(a: np.ndarray | Tiles) -> np.ndarray:
     return a.rows() if isinstance(a, Tiles) else a
 
 
+def _set_rows(a: np.ndarray | Tiles, rows: Any) -> None:
+    if isinstance(a, Tiles):
+        a.set_rows(rows)
+    else:
+        a[...] = rows
+
+
 class _Call:
     """One prepared row function: compiled function (a :class:`NativeFunction` or a lane function's address),
     argument arrays (rows per sub-env, row-major or :class:`Tiles`, or shared) and their layouts."""
@@ -413,10 +420,7 @@ class NativeBatch:
 
     def step(self, actions: np.ndarray, needs_reset: np.ndarray) -> None:
         """Sub-envs with ``needs_reset`` reset (``reset_obs``/``reset_truth``), the others step (``packed``)."""
-        if isinstance(self.actions, Tiles):
-            self.actions.set_rows(actions)
-        else:
-            self.actions[...] = actions
+        _set_rows(self.actions, actions)
         mask = np.ascontiguousarray(needs_reset, dtype=bool)
         _run(self.num_envs, mask if mask.any() else None, self._stepper, self._resetter, self._step_width,
              self.lane_resets)

@@ -18,30 +18,35 @@ import sixdof  # noqa: F401  (registers the ids)
 IDS = [e for e in gym.registry if e.startswith(("Quad", "AUV", "ROV")) and e.endswith("-v0")]
 STEPS = 30
 
-_ROLLOUT = """
-import json, sys
-{prelude}
-import gymnasium as gym, numpy as np
-import sixdof
-out = {{}}
-for env_id in {ids!r}:
-    env = gym.make(env_id, backend="numpy")
-    obs, _ = env.reset(seed=3)
-    rows = [obs.tolist() + [0.0]]
-    rng = np.random.default_rng(0)
-    for _ in range({steps}):
-        obs, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
-        rows.append(obs.tolist() + [float(reward)])
-        if terminated or truncated:
-            obs, _ = env.reset()
-    out[env_id] = rows
-imported = sys.modules.get("jax") is not None
-print(json.dumps({{"rows": out, "jax_imported": imported, "default": gym.make({first!r}).unwrapped.backend}}))
-"""
+_ROLLOUTS = """
+def rollouts(ids, steps):
+    \"\"\"{env id: rows of [obs..., reward]} of seeded numpy rollouts (reset(seed=3), uniform actions).\"\"\"
+    import gymnasium as gym
+    import numpy as np
+
+    out = {}
+    for env_id in ids:
+        env = gym.make(env_id, backend="numpy")
+        obs, _ = env.reset(seed=3)
+        rows = [obs.tolist() + [0.0]]
+        rng = np.random.default_rng(0)
+        for _ in range(steps):
+            obs, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+            rows.append(obs.tolist() + [float(reward)])
+            if terminated or truncated:
+                obs, _ = env.reset()
+        out[env_id] = rows
+    return out
+"""  # run in a fresh interpreter and here, the same source
 
 
 def _run(prelude: str) -> dict:
-    code = _ROLLOUT.format(prelude=prelude, ids=IDS, steps=STEPS, first=IDS[0])
+    code = "\n".join([
+        "import json, sys", prelude, "import gymnasium as gym", "import sixdof", _ROLLOUTS,
+        f"out = rollouts({IDS!r}, {STEPS})",
+        "imported = sys.modules.get('jax') is not None",  # before the default-backend env below (it may import JAX)
+        f"print(json.dumps({{'rows': out, 'jax_imported': imported, 'default': gym.make({IDS[0]!r}).unwrapped.backend}}))",
+    ])
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -49,19 +54,9 @@ def _run(prelude: str) -> dict:
 
 def _in_process() -> dict:
     """The same rollouts here, where JAX is imported: the numpy backend must not depend on that."""
-    out = {}
-    for env_id in IDS:
-        env = gym.make(env_id, backend="numpy")
-        obs, _ = env.reset(seed=3)
-        rows = [obs.tolist() + [0.0]]
-        rng = np.random.default_rng(0)
-        for _ in range(STEPS):
-            obs, reward, terminated, truncated, _ = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
-            rows.append(obs.tolist() + [float(reward)])
-            if terminated or truncated:
-                obs, _ = env.reset()
-        out[env_id] = rows
-    return out
+    scope: dict = {}
+    exec(_ROLLOUTS, scope)
+    return scope["rollouts"](IDS, STEPS)
 
 
 def test_there_are_ids_to_check():
